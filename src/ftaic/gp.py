@@ -1,0 +1,222 @@
+r"""Gaussian-process camera model g_v(μ_q) with closed-form Jacobian (paper §III-B, SPEC §4).
+
+Kernel, Eq. (13) of the paper, one squared-exponential ARD kernel shared by both outputs:
+
+.. math:: k(a, b) = \sigma_f^2 \exp\!\big(-\tfrac12 (a-b)^\top \Theta (a-b)\big) + \sigma_n^2 \delta_{ab},
+          \qquad \Theta = \mathrm{diag}(1/\ell^2)
+
+Prediction and Jacobian, Eq. (14):
+
+.. math:: g_v(q_*) = k(q_*, Q)^\top \alpha, \qquad \alpha = K^{-1} Y,
+          \qquad \frac{\partial g_v}{\partial q_*} = -\Theta \sum_i (q_* - q_i)\, k(q_*, q_i)\, \alpha_i^\top
+
+The paper prints Θ⁻¹ in the Jacobian; with Θ multiplying inside the kernel the derivative
+carries Θ (checked against finite differences in the tests).
+
+Hyperparameters are fitted by scikit-learn (maximum marginal likelihood, restarts); the mean
+and Jacobian are evaluated by this module's own vectorised code from the fitted values.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ftaic.robots.base import Array, Robot
+from ftaic.sensors.camera import DistortedCamera
+
+GP_FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class GPSettings:
+    """How the camera model's training data are made and fitted (scenario ``sensors.camera``)."""
+
+    n_points: int = 512
+    design: str = "sobol"
+    box_low: tuple[float, ...] = (-np.pi / 2 - 0.3, -np.pi / 2 - 0.3)
+    box_high: tuple[float, ...] = (np.pi / 2 + 0.3, np.pi / 2 + 0.3)
+    seed: int = 12345
+    sigma: float = 0.01
+    distortion: tuple[float, float, float] = (-1.5e-3, 5e-6, 0.0)
+    restarts: int = 3
+    robot_key: str = "planar2dof"
+
+    def cache_key(self) -> str:
+        import sklearn
+
+        payload = json.dumps(
+            {"settings": asdict(self), "format": GP_FORMAT_VERSION, "sklearn": sklearn.__version__},
+            sort_keys=True,
+        )
+        return hashlib.sha256(payload.encode()).hexdigest()[:20]
+
+
+def training_data(robot: Robot, settings: GPSettings) -> tuple[Array, Array]:
+    """Noisy distorted camera readings at N configurations spread uniformly over the box.
+
+    ``design = "sobol"`` (default) takes a scrambled Sobol sequence, ``"uniform"`` i.i.d.
+    uniform draws (SPEC §4's literal reading). Both are uniform over the box; the Sobol points
+    cover its edges more evenly, which is where the GP errs most (see docs/decisions.md).
+    """
+    rng = np.random.default_rng(settings.seed)
+    low, high = np.asarray(settings.box_low), np.asarray(settings.box_high)
+    if settings.design == "sobol":
+        import warnings
+
+        from scipy.stats import qmc
+
+        with warnings.catch_warnings():  # balance warning when N is not a power of two
+            warnings.simplefilter("ignore", UserWarning)
+            unit = qmc.Sobol(robot.n, scramble=True, seed=rng).random(settings.n_points)
+        q = low + (high - low) * unit
+    else:
+        q = rng.uniform(low, high, size=(settings.n_points, robot.n))
+    camera = DistortedCamera(robot, settings.distortion)
+    y = camera.mean(q) + settings.sigma * rng.standard_normal((settings.n_points, robot.task_dim))
+    return q, y
+
+
+@dataclass(frozen=True)
+class GPCameraModel:
+    """A fitted GP: training inputs, weights α and hyperparameters (learned values only).
+
+    ``x_train`` (N, n); ``alpha`` (N, m) = K⁻¹ (Y − ȳ)/s_y; ``theta`` (n,) = 1/ℓ²;
+    ``signal_var`` σ_f²; ``noise_var`` σ_n²; ``y_mean`` ȳ and ``y_scale`` s_y (m,), the output
+    normalisation undone in :meth:`mean`.
+    """
+
+    x_train: Array
+    alpha: Array
+    theta: Array
+    signal_var: float
+    noise_var: float
+    y_mean: Array
+    y_scale: Array
+    log_marginal_likelihood: float = float("nan")
+
+    @property
+    def dim(self) -> int:
+        return int(self.alpha.shape[1])
+
+    def kernel_vector(self, q: Array) -> Array:
+        """k(q*, Q) for q* of shape (..., n): shape (..., N)."""
+        diff = q[..., None, :] - self.x_train
+        return self.signal_var * np.exp(
+            -0.5 * np.einsum("...ij,j,...ij->...i", diff, self.theta, diff)
+        )
+
+    def mean(self, q: Array) -> Array:
+        """g_v(q*) of Eq. (14), shape (..., m)."""
+        return self.y_mean + self.y_scale * (self.kernel_vector(q) @ self.alpha)
+
+    def mean_and_jacobian(self, q: Array) -> tuple[Array, Array]:
+        """g_v(q*) and ∂g_v/∂q* = −Θ Σ_i (q* − q_i) k(q*, q_i) α_iᵀ (Eq. 14), (..., m, n)."""
+        k = self.kernel_vector(q)
+        weighted = k[..., :, None] * self.alpha  # (..., N, m)
+        k_alpha = weighted.sum(axis=-2)  # (..., m)
+        moment = np.einsum("...im,ij->...mj", weighted, self.x_train)  # Σ_i k_i α_im q_i
+        jac = -(q[..., None, :] * k_alpha[..., :, None] - moment) * self.theta
+        scale = self.y_scale[:, None]
+        return self.y_mean + self.y_scale * k_alpha, scale * jac
+
+    # -- fitting -----------------------------------------------------------------------
+    @classmethod
+    def fit(cls, x: Array, y: Array, restarts: int = 3, seed: int = 0) -> GPCameraModel:
+        """Maximum-marginal-likelihood fit with scikit-learn's GaussianProcessRegressor."""
+        from sklearn.gaussian_process import GaussianProcessRegressor
+        from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
+        n = x.shape[1]
+        kernel = ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(n), (1e-2, 1e2)) + WhiteKernel(
+            1e-3, (1e-12, 1.0)
+        )
+        reg = GaussianProcessRegressor(
+            kernel=kernel, normalize_y=True, n_restarts_optimizer=restarts, random_state=seed
+        )
+        reg.fit(x, y)
+        return cls.from_sklearn(reg)
+
+    @classmethod
+    def from_sklearn(cls, reg) -> GPCameraModel:  # noqa: ANN001 - a fitted sklearn regressor
+        """Read the learned values out of a fitted ``GaussianProcessRegressor``."""
+        kern = reg.kernel_
+        const, rbf = kern.k1.k1, kern.k1.k2
+        length = np.atleast_1d(np.asarray(rbf.length_scale, dtype=float))
+        n = reg.X_train_.shape[1]
+        if length.size == 1:
+            length = np.full(n, float(length[0]))
+        alpha = np.asarray(reg.alpha_, dtype=float)
+        if alpha.ndim == 1:
+            alpha = alpha[:, None]
+        m = alpha.shape[1]
+        y_mean = np.broadcast_to(np.asarray(reg._y_train_mean, dtype=float), (m,)).copy()
+        y_scale = np.broadcast_to(np.asarray(reg._y_train_std, dtype=float), (m,)).copy()
+        return cls(
+            x_train=np.asarray(reg.X_train_, dtype=float).copy(),
+            alpha=alpha,
+            theta=1.0 / length**2,
+            signal_var=float(const.constant_value),
+            noise_var=float(kern.k2.noise_level),
+            y_mean=y_mean,
+            y_scale=y_scale,
+            log_marginal_likelihood=float(reg.log_marginal_likelihood_value_),
+        )
+
+    def save(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + f".tmp{os.getpid()}.npz")
+        np.savez(
+            tmp,
+            x_train=self.x_train,
+            alpha=self.alpha,
+            theta=self.theta,
+            signal_var=self.signal_var,
+            noise_var=self.noise_var,
+            y_mean=self.y_mean,
+            y_scale=self.y_scale,
+            log_marginal_likelihood=self.log_marginal_likelihood,
+        )
+        os.replace(tmp, path)  # atomic: a concurrent reader never sees half a file
+
+    @classmethod
+    def load(cls, path: Path) -> GPCameraModel:
+        with np.load(path) as data:
+            return cls(
+                x_train=data["x_train"],
+                alpha=data["alpha"],
+                theta=data["theta"],
+                signal_var=float(data["signal_var"]),
+                noise_var=float(data["noise_var"]),
+                y_mean=data["y_mean"],
+                y_scale=data["y_scale"],
+                log_marginal_likelihood=float(data["log_marginal_likelihood"]),
+            )
+
+
+def cache_dir() -> Path:
+    """``$FTAIC_CACHE_DIR`` or ``~/.cache/ftaic``."""
+    env = os.environ.get("FTAIC_CACHE_DIR")
+    return Path(env) if env else Path.home() / ".cache" / "ftaic"
+
+
+def fitted_camera_model(
+    robot: Robot, settings: GPSettings, use_cache: bool = True
+) -> GPCameraModel:
+    """The GP camera model for these settings, from the disk cache or fitted now."""
+    path = cache_dir() / "gp" / f"{settings.cache_key()}.npz"
+    if use_cache and path.exists():
+        try:
+            return GPCameraModel.load(path)
+        except (OSError, ValueError, KeyError):
+            pass  # a corrupt cache entry is refitted and overwritten
+    x, y = training_data(robot, settings)
+    model = GPCameraModel.fit(x, y, restarts=settings.restarts, seed=settings.seed)
+    if use_cache:
+        model.save(path)
+    return model

@@ -1,0 +1,204 @@
+r"""The unbiased active inference controller, u-AIC (paper §III, SPEC §5).
+
+One step, in the order of SPEC §13:
+
+1. predict the state, :math:`\hat x_k = A\,\mu_{x,k-1}` (Eq. 12, ``"constant_velocity"``) or
+   with the robot model and the torque applied over the last step (``"dynamics"``);
+2. start the belief at the prediction (``belief_start = "prediction"``, default: then the
+   step's sensory prediction errors are the filter's innovation, the residual of Eq. 18) or at
+   the previous belief (``"previous"``, as in the authors' C++);
+3. descend F, Eq. (15): :math:`\mu_x \leftarrow \mu_x - \Delta t\,\kappa_\mu\,\partial F/\partial\mu_x`,
+   ``belief_steps`` times;
+4. act, Eq. (15)–(16): :math:`\mu_u \leftarrow \mu_u - \Delta t\,\kappa_u P_u(\mu_u - f^*)`,
+   or :math:`\mu_u = f^*(\mu_x, \mu_d)` for ``kappa_u = inf`` (the authors' choice), with f*
+   the PID of :mod:`ftaic.inference.pid` evaluated on the updated belief.
+
+The belief gradient leaves out the coupling term −(∂f*/∂μ_x)ᵀP_u ε_u: it is exactly zero for
+``kappa_u = inf`` without action prior (μ_u = f*), and otherwise it would put the goal back
+into the belief, the bias the u-AIC exists to remove (and with K_p = 250 its curvature
+K_pᵀP_uK_p would make the gradient step unstable). Mean-field Q(x)Q(u) as in the paper.
+
+Optional action prior p(u) (paper Eq. 17), a feed-forward u_ff with precision P_ff:
+:math:`\mu_u = (P_u f^* + P_{ff} u_{ff})/(P_u + P_{ff})` for ``kappa_u = inf``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ftaic.inference.base import (
+    CameraModel,
+    StepDiagnostics,
+    camera_prediction,
+    sensory_errors,
+    stacked_residual,
+)
+from ftaic.inference.free_energy import (
+    free_energy_uaic,
+    grad_free_energy_uaic_mu_x,
+    predict_state_constant_velocity,
+)
+from ftaic.inference.pid import PIDGains, integral_update, pid_action
+from ftaic.inference.precision import SensoryPrecision
+from ftaic.robots.base import Array, Robot
+from ftaic.robots.integrators import get_integrator
+from ftaic.sensors.reading import Reading
+
+
+@dataclass(frozen=True)
+class ActionPrior:
+    """Feed-forward prior p(u) = N(u_ff, P_ff⁻¹); ``kind = "gravity"`` uses u_ff = G(μ_d)."""
+
+    kind: str  # "constant" | "gravity"
+    precision: Array
+    u: Array | None = None
+
+
+@dataclass(frozen=True)
+class UAICSettings:
+    """Settings of the u-AIC (no run state)."""
+
+    n: int
+    camera_dim: int
+    dt: float
+    pid: PIDGains
+    kappa_mu: float = 200.0
+    kappa_u: float = float("inf")
+    prec_x: Array = field(default_factory=lambda: np.ones(4))
+    prec_u: Array = field(default_factory=lambda: np.ones(2))
+    prediction: str = "constant_velocity"
+    belief_start: str = "prediction"
+    belief_steps: int = 1
+    control_delay_steps: int = 1
+    integrator: str = "euler"
+    action_prior: ActionPrior | None = None
+
+
+@dataclass(frozen=True)
+class UAICState:
+    """Run state: beliefs μ_x (..., 2n), μ_u (..., n), PID integral ι (..., n), the last
+    ``delay + 1`` actions u_hist (..., delay+1, n) (u_hist[j] = u_{k-1-j}) and the precisions."""
+
+    mu_x: Array
+    mu_u: Array
+    iota: Array
+    u_hist: Array
+    precision: SensoryPrecision
+
+
+class UAIC:
+    """u-AIC: ``state, u, diag = uaic.step(state, reading, goal)``; all arrays batched."""
+
+    kind = "uaic"
+
+    def __init__(
+        self,
+        settings: UAICSettings,
+        camera: CameraModel | None = None,
+        robot: Robot | None = None,
+    ) -> None:
+        if settings.prediction == "dynamics" and robot is None:
+            raise ValueError("prediction = 'dynamics' needs the robot model")
+        self.settings = settings
+        self.camera = camera
+        self.robot = robot
+        self._integrate = get_integrator(settings.integrator)
+
+    def initial_state(self, q0: Array, dq0: Array, precision: SensoryPrecision) -> UAICState:
+        """μ_x(0) = [q(0), q̇(0)], μ_u(0) = 0, ι(0) = 0 (batch shape from ``q0``)."""
+        s = self.settings
+        batch = np.shape(q0)[:-1]
+        return UAICState(
+            mu_x=np.concatenate([q0, dq0], axis=-1).astype(float),
+            mu_u=np.zeros(batch + (s.n,)),
+            iota=np.zeros(batch + (s.n,)),
+            u_hist=np.zeros(batch + (s.control_delay_steps + 1, s.n)),
+            precision=precision,
+        )
+
+    # -- the step's parts, each one equation -------------------------------------------
+    def predict(self, state: UAICState) -> Array:
+        """x̂_k from μ_{x,k−1}: Eq. (12), or one model step with the applied torque."""
+        s = self.settings
+        if s.prediction == "dynamics":
+            assert self.robot is not None
+            n = s.n
+            u_applied = state.u_hist[..., s.control_delay_steps, :]
+            q, dq = self._integrate(
+                self.robot, state.mu_x[..., :n], state.mu_x[..., n:], u_applied, s.dt
+            )
+            return np.concatenate([q, dq], axis=-1)
+        return predict_state_constant_velocity(state.mu_x, s.dt)
+
+    def goal_steering(self, mu_x: Array, iota: Array, goal: Array) -> tuple[Array, Array]:
+        """ι update and f*(μ_x, μ_d) (the PID on the beliefs), Eq. (16)'s mean."""
+        s = self.settings
+        error = goal - mu_x[..., : s.n]
+        iota = integral_update(iota, error, s.dt, s.pid)
+        return pid_action(error, -mu_x[..., s.n :], iota, s.pid), iota
+
+    def action(self, state: UAICState, f_star: Array, goal: Array) -> Array:
+        """μ_u from Eq. (15)–(16), with the optional action prior p(u)."""
+        s = self.settings
+        prior = s.action_prior
+        u_ff: Array = np.zeros(s.n)
+        if prior is not None:
+            if prior.kind == "gravity":
+                assert self.robot is not None
+                u_ff = self.robot.gravity_torque(goal)
+            elif prior.u is not None:
+                u_ff = prior.u
+        if np.isinf(s.kappa_u):
+            if prior is None:
+                return f_star
+            return (s.prec_u * f_star + prior.precision * u_ff) / (s.prec_u + prior.precision)
+        grad = s.prec_u * (state.mu_u - f_star)
+        if prior is not None:
+            grad = grad + prior.precision * (state.mu_u - u_ff)
+        return state.mu_u - s.dt * s.kappa_u * grad
+
+    def step(
+        self, state: UAICState, reading: Reading, goal: Array
+    ) -> tuple[UAICState, Array, StepDiagnostics]:
+        s, n, prec = self.settings, self.settings.n, state.precision
+        use_camera = self.camera is not None
+        x_hat = self.predict(state)
+        mu = x_hat if s.belief_start == "prediction" else state.mu_x
+        residual = None
+        for _ in range(s.belief_steps):
+            g_v, jac_v = camera_prediction(self.camera, mu[..., :n], s.camera_dim)
+            errors, present = sensory_errors(reading, mu[..., :n], mu[..., n:], g_v, use_camera)
+            if residual is None:
+                residual = stacked_residual(errors, present)
+            grad = grad_free_energy_uaic_mu_x(
+                *errors, jac_v, mu - x_hat, prec.yq, prec.ydq, prec.yv, s.prec_x
+            )
+            mu = mu - s.dt * s.kappa_mu * grad
+        assert residual is not None
+        f_star, iota = self.goal_steering(mu, state.iota, goal)
+        mu_u = self.action(state, f_star, goal)
+        # F at the updated belief, term by term (Eq. 11)
+        g_v = (
+            self.camera.mean(mu[..., :n])
+            if self.camera is not None
+            else np.zeros(mu.shape[:-1] + (s.camera_dim,))
+        )
+        errors, present = sensory_errors(reading, mu[..., :n], mu[..., n:], g_v, use_camera)
+        eps_x, eps_u = mu - x_hat, mu_u - f_star
+        terms = free_energy_uaic(
+            *errors, eps_x, eps_u, prec.yq, prec.ydq, prec.yv, s.prec_x, s.prec_u, present
+        )
+        u_hist = np.concatenate([mu_u[..., None, :], state.u_hist[..., :-1, :]], axis=-2)
+        new_state = replace(state, mu_x=mu, mu_u=mu_u, iota=iota, u_hist=u_hist)
+        diag = StepDiagnostics(residual, *errors, eps_x, eps_u, terms)
+        return new_state, mu_u, diag
+
+    def stability_number(self, jac_gram_max: float, precision: SensoryPrecision) -> float:
+        """dt κ_μ λ_max(H), H the Hessian of F in μ_x (an upper bound); < 2 is stable."""
+        s, n = self.settings, self.settings.n
+        cam = float(np.max(precision.yv)) * jac_gram_max if self.camera is not None else 0.0
+        lam_q = float(np.max(precision.yq + s.prec_x[:n])) + cam
+        lam_dq = float(np.max(precision.ydq + s.prec_x[n:]))
+        return s.dt * s.kappa_mu * max(lam_q, lam_dq)

@@ -1,0 +1,120 @@
+"""Performance metrics of a run (SPEC §12), computed from a :class:`SimulationResult`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ftaic.robots.base import Array
+from ftaic.sim.result import SimulationResult
+
+STEADY_WINDOW_S = 1.0
+
+
+@dataclass(frozen=True)
+class Segment:
+    """The steps during which one target is in force: k_start <= k < k_end."""
+
+    k_start: int
+    k_end: int
+    goal: Array
+    start_q: Array
+
+
+def target_segments(result: SimulationResult) -> list[Segment]:
+    goal = result.goal
+    changes = [0] + [k for k in range(1, len(goal)) if np.any(goal[k] != goal[k - 1])]
+    bounds = changes + [len(goal)]
+    return [
+        Segment(bounds[i], bounds[i + 1], goal[bounds[i]], result.q[bounds[i]])
+        for i in range(len(changes))
+    ]
+
+
+def _window(result: SimulationResult, seg: Segment) -> slice:
+    dt = float(result.t[1] - result.t[0]) if len(result.t) > 1 else 1.0
+    width = max(1, round(STEADY_WINDOW_S / dt))
+    return slice(max(seg.k_start, seg.k_end - width), seg.k_end)
+
+
+def steady_state_error(result: SimulationResult) -> list[Array]:
+    """e_ss per target: mean of μ_d − q over the last 1 s of the target's segment."""
+    return [
+        np.mean(seg.goal - result.q[_window(result, seg)], axis=0)
+        for seg in target_segments(result)
+    ]
+
+
+def steady_state_belief_error(result: SimulationResult) -> list[Array]:
+    """Mean of μ_q − q over the same windows as :func:`steady_state_error`."""
+    return [
+        np.mean(result.mu_q[_window(result, seg)] - result.q[_window(result, seg)], axis=0)
+        for seg in target_segments(result)
+    ]
+
+
+def belief_rmse(result: SimulationResult, k_from: int = 0) -> Array:
+    """sqrt(mean over steps k >= k_from of (μ_q − q)²), per joint."""
+    err = result.mu_q[k_from:] - result.q[k_from:]
+    return np.sqrt(np.mean(err * err, axis=0))
+
+
+def settling_times(result: SimulationResult) -> list[list[float | None]]:
+    """Per target and joint: the first time after the goal change after which |q − μ_d|
+    stays within max(2 % of the step, 1e-3 rad); None if it never settles."""
+    out = []
+    for seg in target_segments(result):
+        row: list[float | None] = []
+        for j in range(result.n):
+            band = max(0.02 * abs(seg.goal[j] - seg.start_q[j]), 1e-3)
+            outside = np.abs(result.q[seg.k_start : seg.k_end, j] - seg.goal[j]) > band
+            if outside[-1]:
+                row.append(None)
+                continue
+            idx = np.flatnonzero(outside)
+            k = 0 if idx.size == 0 else int(idx[-1]) + 1
+            row.append(float(result.t[seg.k_start + k] - result.t[seg.k_start]))
+        out.append(row)
+    return out
+
+
+def overshoot_pct(result: SimulationResult) -> list[list[float]]:
+    """Per target and joint: the largest excursion past the goal, in % of the step."""
+    out = []
+    for seg in target_segments(result):
+        row = []
+        for j in range(result.n):
+            step = seg.goal[j] - seg.start_q[j]
+            if abs(step) < 1e-9:
+                row.append(0.0)
+                continue
+            past = (result.q[seg.k_start : seg.k_end, j] - seg.goal[j]) * np.sign(step)
+            row.append(float(max(0.0, past.max()) / abs(step) * 100.0))
+        out.append(row)
+    return out
+
+
+def summary(result: SimulationResult) -> dict:
+    """The ``summary.json`` fields of SPEC §11 (FDI fields filled in by the FDI layer)."""
+    from ftaic import __version__
+
+    e_ss = steady_state_error(result)
+    e_belief = steady_state_belief_error(result)
+    return {
+        "scenario": result.scenario_name,
+        "controller": result.controller,
+        "seed": result.seeds[0],
+        "e_ss": e_ss[-1].tolist(),
+        "e_ss_belief": e_belief[-1].tolist(),
+        "e_ss_per_target": [e.tolist() for e in e_ss],
+        "e_ss_belief_per_target": [e.tolist() for e in e_belief],
+        "rmse_belief": belief_rmse(result).tolist(),
+        "settling_time": settling_times(result),
+        "overshoot_pct": overshoot_pct(result),
+        "peak_torque": np.max(np.abs(result.u), axis=0).tolist(),
+        "detections": result.extra.get("detections", []),
+        "false_alarms": result.extra.get("false_alarms"),
+        "wall_time_s": result.wall_time_s,
+        "ftaic_version": __version__,
+    }

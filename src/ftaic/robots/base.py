@@ -1,0 +1,98 @@
+"""A robot interface generic in the number of joints n.
+
+Every method accepts arrays with any leading batch axes (the trial axis first, SPEC §0):
+``q`` and ``dq`` have shape ``(..., n)``; matrices come back as ``(..., n, n)``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ftaic.errors import NumericalError
+
+Array = NDArray[np.float64]
+
+
+def cholesky_solve(matrix: Array, rhs: Array) -> Array:
+    """Solve ``matrix @ x = rhs`` for symmetric positive-definite ``matrix`` by Cholesky.
+
+    Works on stacks: ``matrix`` is ``(..., n, n)`` and ``rhs`` is ``(..., n)``. The two
+    triangular solves are written as loops over n (n is small) vectorised over the stack.
+    """
+    try:
+        chol = np.linalg.cholesky(matrix)
+    except np.linalg.LinAlgError as exc:  # pragma: no cover - physical M is always SPD
+        raise NumericalError(
+            "mass matrix is not positive definite: check the robot's inertial parameters"
+        ) from exc
+    n = rhs.shape[-1]
+    y = np.empty(np.broadcast_shapes(chol.shape[:-1], rhs.shape), dtype=float)
+    for i in range(n):  # forward substitution, L y = b
+        acc = rhs[..., i] - np.einsum("...j,...j->...", chol[..., i, :i], y[..., :i])
+        y[..., i] = acc / chol[..., i, i]
+    x = np.empty_like(y)
+    for i in reversed(range(n)):  # back substitution, L^T x = y
+        acc = y[..., i] - np.einsum("...j,...j->...", chol[..., i + 1 :, i], x[..., i + 1 :])
+        x[..., i] = acc / chol[..., i, i]
+    return x
+
+
+class Robot(ABC):
+    """Rigid-body manipulator u = M(q) q̈ + C(q, q̇) q̇ + D q̇ + G(q)."""
+
+    #: number of joints
+    n: int
+    #: dimension of the end-effector position the camera sees
+    task_dim: int
+
+    @abstractmethod
+    def mass_matrix(self, q: Array) -> Array:
+        """Joint-space inertia matrix M(q), shape (..., n, n)."""
+
+    @abstractmethod
+    def coriolis_matrix(self, q: Array, dq: Array) -> Array:
+        """Coriolis and centrifugal matrix C(q, q̇), shape (..., n, n)."""
+
+    @abstractmethod
+    def damping_matrix(self) -> Array:
+        """Viscous friction matrix D, shape (n, n)."""
+
+    @abstractmethod
+    def gravity_torque(self, q: Array) -> Array:
+        """Gravity torque G(q), shape (..., n)."""
+
+    @abstractmethod
+    def end_effector_position(self, q: Array) -> Array:
+        """Forward kinematics of the end effector, shape (..., task_dim)."""
+
+    @abstractmethod
+    def end_effector_jacobian(self, q: Array) -> Array:
+        """∂p/∂q of :meth:`end_effector_position`, shape (..., task_dim, n)."""
+
+    def bias_torque(self, q: Array, dq: Array) -> Array:
+        """C(q, q̇) q̇ + D q̇ + G(q), shape (..., n)."""
+        c = self.coriolis_matrix(q, dq)
+        return (
+            np.einsum("...ij,...j->...i", c, dq)
+            + dq @ self.damping_matrix().T
+            + self.gravity_torque(q)
+        )
+
+    def forward_dynamics(self, q: Array, dq: Array, u: Array) -> Array:
+        """q̈ = M(q)⁻¹ (u − C q̇ − D q̇ − G), by a Cholesky solve."""
+        return cholesky_solve(self.mass_matrix(q), u - self.bias_torque(q, dq))
+
+    def inverse_dynamics(self, q: Array, dq: Array, ddq: Array) -> Array:
+        """u = M(q) q̈ + C q̇ + D q̇ + G."""
+        return np.einsum("...ij,...j->...i", self.mass_matrix(q), ddq) + self.bias_torque(q, dq)
+
+    def kinetic_energy(self, q: Array, dq: Array) -> Array:
+        """½ q̇ᵀ M(q) q̇."""
+        return 0.5 * np.einsum("...i,...ij,...j->...", dq, self.mass_matrix(q), dq)
+
+    def max_task_jacobian_gram_eigenvalue(self) -> float:
+        """An upper estimate of λ_max(Jᵀ J) over the joint space (used for step stability)."""
+        return float("nan")

@@ -1,0 +1,1 @@
+"""The closed loop: plant, sensors and controller stepped together; result objects."""

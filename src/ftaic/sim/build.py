@@ -1,0 +1,168 @@
+"""From a validated scenario to the objects of a run: robot, sensors, controller, schedule."""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from ftaic.errors import ConfigError
+from ftaic.gp import GPSettings, fitted_camera_model
+from ftaic.inference import (
+    AIC,
+    UAIC,
+    ActionPrior,
+    AICSettings,
+    CameraModel,
+    PIDGains,
+    SensoryPrecision,
+    UAICSettings,
+)
+from ftaic.robots import Robot, make_robot
+from ftaic.scenario import Scenario, as_vector, scenario_gp_box
+from ftaic.sensors import DistortedCamera, ScheduledFault, SensorSuite
+
+
+@dataclass(frozen=True)
+class RunSetup:
+    """Everything a closed-loop run needs, built once from a scenario."""
+
+    scenario: Scenario
+    robot: Robot
+    sensors: SensorSuite
+    controller: UAIC | AIC
+    precision: SensoryPrecision
+    goals: np.ndarray  # (K, n): μ_d in force at each step
+    blocked: np.ndarray  # (K,) bool: the `block` disturbance holds the arm
+    n_steps: int
+
+
+def build_camera_model(s: Scenario, robot: Robot) -> CameraModel | None:
+    cam = s.sensors.camera
+    if not cam.enabled:
+        return None
+    distortion = tuple(cam.distortion)
+    if cam.model == "exact":
+        return DistortedCamera(robot, distortion)  # type: ignore[arg-type]
+    low, high = scenario_gp_box(s)
+    settings = GPSettings(
+        n_points=cam.gp_points,
+        design=cam.gp_design,
+        box_low=low,
+        box_high=high,
+        seed=cam.gp_seed,
+        sigma=cam.sigma if cam.gp_sigma is None else cam.gp_sigma,
+        distortion=distortion,  # type: ignore[arg-type]
+        restarts=cam.gp_restarts,
+        robot_key=s.robot.model,
+    )
+    return fitted_camera_model(robot, settings)
+
+
+def build_controller(s: Scenario, robot: Robot, camera: CameraModel | None) -> UAIC | AIC:
+    c, n, dt = s.controller, robot.n, s.simulation.dt
+    m = robot.task_dim
+    if c.type == "aic":
+        prior = as_vector(c.precision.prior, n)
+        return AIC(
+            AICSettings(
+                n=n,
+                camera_dim=m,
+                dt=dt,
+                kappa_mu=c.kappa_mu,
+                kappa_a=c.kappa_a,
+                prec_mu=prior,
+                prec_mu_p=prior.copy(),
+            ),
+            camera,
+        )
+    pid = PIDGains(
+        kp=PIDGains.as_matrix(c.pid.kp, n),
+        kd=PIDGains.as_matrix(c.pid.kd, n),
+        ki=PIDGains.as_matrix(c.pid.ki, n),
+        i_max=as_vector(c.pid.i_max, n),
+        i_clamp=c.pid.i_clamp,
+    )
+    action_prior = None
+    if c.action_prior is not None:
+        action_prior = ActionPrior(
+            kind=c.action_prior.kind,
+            precision=as_vector(c.action_prior.precision, n),
+            u=None if c.action_prior.u is None else np.asarray(c.action_prior.u, dtype=float),
+        )
+    settings = UAICSettings(
+        n=n,
+        camera_dim=m,
+        dt=dt,
+        pid=pid,
+        kappa_mu=c.kappa_mu,
+        kappa_u=float("inf") if c.kappa_u == "inf" else float(c.kappa_u),
+        prec_x=as_vector(c.precision.prior, 2 * n),
+        prec_u=as_vector(c.precision.action, n),
+        prediction=c.prediction,
+        belief_start=c.belief_start,
+        belief_steps=c.belief_steps,
+        control_delay_steps=s.simulation.control_delay_steps,
+        integrator=s.simulation.integrator,
+        action_prior=action_prior,
+    )
+    return UAIC(settings, camera, robot)
+
+
+def build_run(s: Scenario, source: str = "scenario") -> RunSetup:
+    """Build and check a run; an unstable gradient step is a ConfigError (SPEC §5)."""
+    robot = make_robot(s.robot.model)
+    n, dt, steps = robot.n, s.simulation.dt, s.n_steps
+    cam = s.sensors.camera
+    camera_model = build_camera_model(s, robot)
+    controller = build_controller(s, robot, camera_model)
+    p = s.controller.precision
+    precision = SensoryPrecision.uniform(n, robot.task_dim, p.encoder, p.velocity, p.camera)
+    stability = controller.stability_number(robot.max_task_jacobian_gram_eigenvalue(), precision)
+    if stability >= 2.0:
+        raise ConfigError(
+            f"{source}: controller.kappa_mu: got {s.controller.kappa_mu!r}; the belief gradient "
+            f"step is unstable (dt·kappa_mu·lambda_max(H) = {stability:.2f} >= 2): lower "
+            "kappa_mu, dt or the precisions"
+        )
+    if stability >= 1.0:
+        warnings.warn(
+            f"{source}: dt·kappa_mu·lambda_max(H) = {stability:.2f} >= 1: the belief update "
+            "oscillates; lower kappa_mu or the precisions",
+            stacklevel=2,
+        )
+    faults = tuple(
+        ScheduledFault(
+            sensor=f.sensor,
+            kind=f.kind,
+            channels=tuple(f.channels)
+            if f.channels is not None
+            else tuple(range(robot.task_dim if f.sensor == "camera" else n)),
+            k_start=s.step_of(f.t_start),
+            k_end=steps if f.t_end is None else s.step_of(f.t_end),
+            value=0.0 if f.value is None else f.value,
+            rate=0.0 if f.rate is None else f.rate,
+            sigma=0.0 if f.sigma is None else f.sigma,
+        )
+        for f in s.faults
+    )
+    camera_period = 1 if cam.rate_hz is None else max(1, round(1.0 / (cam.rate_hz * dt)))
+    sensors = SensorSuite(
+        robot=robot,
+        dt=dt,
+        sigma_q=s.sensors.encoder.sigma,
+        sigma_dq=s.sensors.velocity.sigma,
+        sigma_v=cam.sigma,
+        camera=DistortedCamera(robot, tuple(cam.distortion)) if cam.enabled else None,  # type: ignore[arg-type]
+        camera_period=camera_period,
+        faults=faults,
+    )
+    goals = np.empty((steps, n))
+    for tgt in s.targets:
+        goals[s.step_of(tgt.t) :] = tgt.q
+    blocked = np.zeros(steps, dtype=bool)
+    for d in s.disturbances:
+        k0 = s.step_of(d.t_start)
+        blocked[k0 : s.step_of(d.t_start + d.duration)] = True
+    return RunSetup(s, robot, sensors, controller, precision, goals, blocked, steps)

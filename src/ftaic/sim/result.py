@@ -1,0 +1,80 @@
+"""The result of a closed-loop run: named arrays, one row per recorded step."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ftaic.robots.base import Array
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """Recorded trajectories. Single runs have shape (K, ·); batches (B, K, ·).
+
+    ``u`` is the torque applied during each step; ``mu_dq`` is μ′ for the AIC; ``residual``
+    the stacked innovation [ε_yq, ε_yq̇, ε_yv] (NaN where missing); ``F`` the free energy.
+    """
+
+    t: Array
+    q: Array
+    dq: Array
+    mu_q: Array
+    mu_dq: Array
+    u: Array
+    goal: Array
+    F: Array
+    residual: Array
+    y_q: Array
+    y_dq: Array
+    y_v: Array
+    seeds: tuple[int, ...]
+    scenario_name: str
+    controller: str
+    wall_time_s: float
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return int(self.q.shape[-1])
+
+    @property
+    def batched(self) -> bool:
+        return self.q.ndim == 3
+
+    def trial(self, i: int) -> SimulationResult:
+        """The i-th trial of a batch as a single-run result."""
+        if not self.batched:
+            raise ValueError("not a batch result")
+        names = ("q", "dq", "mu_q", "mu_dq", "u", "goal", "F", "residual", "y_q", "y_dq", "y_v")
+        return SimulationResult(
+            t=self.t,
+            **{k: getattr(self, k)[i] for k in names},
+            seeds=(self.seeds[i],),
+            scenario_name=self.scenario_name,
+            controller=self.controller,
+            wall_time_s=self.wall_time_s,
+            extra={k: v[i] if isinstance(v, np.ndarray) else v for k, v in self.extra.items()},
+        )
+
+    def to_frame(self, every: int = 1) -> pd.DataFrame:
+        """The SPEC §11 ``trajectory.csv`` columns: t, q, dq, mu_q, mu_dq, u, goal, F."""
+        if self.batched:
+            raise ValueError("to_frame() takes a single run; use result.trial(i)")
+        sl = slice(None, None, every)
+        cols: dict[str, Array] = {"t": self.t[sl]}
+        for prefix, arr in (
+            ("q", self.q),
+            ("dq", self.dq),
+            ("mu_q", self.mu_q),
+            ("mu_dq", self.mu_dq),
+            ("u", self.u),
+            ("goal", self.goal),
+        ):
+            for j in range(self.n):
+                cols[f"{prefix}{j + 1}"] = arr[sl, j]
+        cols["F"] = self.F[sl]
+        return pd.DataFrame(cols)
