@@ -22,11 +22,13 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import zipfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ftaic.linalg import rmatvec as rmatvec_weights
 from ftaic.robots.base import Array, Robot
 from ftaic.sensors.camera import DistortedCamera
 
@@ -107,20 +109,20 @@ class GPCameraModel:
     def kernel_vector(self, q: Array) -> Array:
         """k(q*, Q) for q* of shape (..., n): shape (..., N)."""
         diff = q[..., None, :] - self.x_train
-        return self.signal_var * np.exp(
-            -0.5 * np.einsum("...ij,j,...ij->...i", diff, self.theta, diff)
-        )
+        return self.signal_var * np.exp(-0.5 * np.sum(diff * diff * self.theta, axis=-1))
 
     def mean(self, q: Array) -> Array:
         """g_v(q*) of Eq. (14), shape (..., m)."""
-        return self.y_mean + self.y_scale * (self.kernel_vector(q) @ self.alpha)
+        return self.y_mean + self.y_scale * rmatvec_weights(self.alpha, self.kernel_vector(q))
 
     def mean_and_jacobian(self, q: Array) -> tuple[Array, Array]:
         """g_v(q*) and ∂g_v/∂q* = −Θ Σ_i (q* − q_i) k(q*, q_i) α_iᵀ (Eq. 14), (..., m, n)."""
         k = self.kernel_vector(q)
         weighted = k[..., :, None] * self.alpha  # (..., N, m)
         k_alpha = weighted.sum(axis=-2)  # (..., m)
-        moment = np.einsum("...im,ij->...mj", weighted, self.x_train)  # Σ_i k_i α_im q_i
+        moment = (weighted[..., :, :, None] * self.x_train[:, None, :]).sum(
+            axis=-3
+        )  # Σ_i k_i α_im q_i
         jac = -(q[..., None, :] * k_alpha[..., :, None] - moment) * self.theta
         scale = self.y_scale[:, None]
         return self.y_mean + self.y_scale * k_alpha, scale * jac
@@ -213,8 +215,8 @@ def fitted_camera_model(
     if use_cache and path.exists():
         try:
             return GPCameraModel.load(path)
-        except (OSError, ValueError, KeyError):
-            pass  # a corrupt cache entry is refitted and overwritten
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+            pass  # a corrupt (empty, truncated, garbage) cache entry is refitted and overwritten
     x, y = training_data(robot, settings)
     model = GPCameraModel.fit(x, y, restarts=settings.restarts, seed=settings.seed)
     if use_cache:

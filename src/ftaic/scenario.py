@@ -17,8 +17,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from ftaic.errors import ConfigError
 
-PositiveFloat = Annotated[float, Field(gt=0)]
-NonNegFloat = Annotated[float, Field(ge=0)]
+#: finite (a duration, step or time of inf or nan is always a mistake)
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 Vector = list[float]
 
 
@@ -92,7 +93,7 @@ class Precision(_Section):
     def _non_negative(cls, v: ScalarOrVector) -> ScalarOrVector:
         values = v if isinstance(v, list) else [v]
         if any(x < 0 or not math.isfinite(x) for x in values):
-            raise ValueError("precisions are relative weights: use finite numbers >= 0")
+            raise ValueError("precisions are relative weights: expected finite numbers >= 0")
         return v
 
 
@@ -129,7 +130,7 @@ class Controller(_Section):
     @classmethod
     def _kappa_u_positive(cls, v: float | str) -> float | str:
         if not isinstance(v, str) and not v > 0:
-            raise ValueError('kappa_u must be > 0 or "inf"')
+            raise ValueError('expected a number > 0 or "inf"')
         return v
 
 
@@ -202,6 +203,76 @@ def _deep_merge(base: dict, changes: dict) -> dict:
     return out
 
 
+#: joints of the planar arm and camera coordinates (a robot registry will set these per model)
+_N = 2
+_M = 2
+
+_WEIGHTS = f"a number >= 0 or a list of {_N} numbers >= 0 (one per joint)"
+_GAIN = f"a number, a list of {_N} numbers (diagonal) or a {_N}x{_N} matrix"
+
+#: What a field accepts, keyed by its path (list indices written ``[]``). Used for type errors
+#: on these fields: for a union type pydantic only reports why its first member failed (e.g.
+#: "input should be a valid number" for a bad matrix), which does not say what to write.
+_HINTS: dict[str, str] = {
+    "controller.pid.kp": _GAIN,
+    "controller.pid.kd": _GAIN,
+    "controller.pid.ki": _GAIN,
+    "controller.pid.i_max": _WEIGHTS.replace("(one per joint)", "(integral limits, rad·s)"),
+    "controller.kappa_u": 'a number > 0 or "inf"',
+    "controller.precision.encoder": _WEIGHTS,
+    "controller.precision.velocity": _WEIGHTS,
+    "controller.precision.camera": f"a number >= 0 or a list of {_M} numbers >= 0 "
+    "(one per image coordinate)",
+    "controller.precision.prior": f"a number >= 0 or a list of numbers >= 0 ({2 * _N} for the "
+    f"uaic: q then dq; {_N} for the aic)",
+    "controller.precision.action": _WEIGHTS,
+    "controller.action_prior.precision": _WEIGHTS,
+    "controller.action_prior.u": f"a list of {_N} torques (N·m)",
+    "sensors.camera.distortion": "a list of 3 numbers [K1, K2, K3]",
+    "sensors.camera.gp_box": "a list [low, high] of joint angles (rad)",
+    "sensors.camera.rate_hz": "a frame rate in Hz > 0 (omit the key for a frame every step)",
+    "robot.q0": f"a list of {_N} joint angles (rad)",
+    "robot.dq0": f"a list of {_N} joint velocities (rad/s)",
+    "targets": "at least one [[targets]] table, the first with t = 0.0",
+    "targets[].q": f"a list of {_N} joint angles (rad)",
+    "faults[].channels": "a list of 0-based channel indices, e.g. [0]",
+}
+
+#: What to write for a required key that is missing
+_REQUIRED: dict[str, str] = {
+    "targets[].t": "the time in s from which the goal holds",
+    "targets[].q": f"a list of {_N} joint angles (rad)",
+    "faults[].sensor": "'encoder', 'velocity' or 'camera'",
+    "faults[].kind": "'freeze', 'bias', 'drift', 'gain', 'noise' or 'dropout'",
+    "faults[].t_start": "the onset time in s",
+    "disturbances[].kind": "'block'",
+    "disturbances[].t_start": "the onset time in s",
+    "disturbances[].duration": "the duration in s",
+}
+
+#: pydantic error type -> what is expected (types whose message needs no context)
+_EXPECTED: dict[str, str] = {
+    "float_type": "a number",
+    "float_parsing": "a number (without quotes)",
+    "finite_number": "a finite number",
+    "int_type": "an integer",
+    "int_parsing": "an integer (without quotes)",
+    "int_from_float": "an integer",
+    "bool_type": "true or false",
+    "bool_parsing": "true or false",
+    "string_type": 'a string in quotes, e.g. "text"',
+    "list_type": "a list [...]",
+    "model_type": "a table (a [section] or {key = value, ...})",
+    "model_attributes_type": "a table (a [section] or {key = value, ...})",
+    "dict_type": "a table (a [section] or {key = value, ...})",
+}
+
+
+def _is_union_tag(item: Any) -> bool:
+    """pydantic's location tag of a union member, e.g. 'float', 'list[float]', "literal['inf']"."""
+    return isinstance(item, str) and ("[" in item or item in {"float", "int", "str", "bool"})
+
+
 def _path(loc: tuple) -> str:
     parts: list[str] = []
     for item in loc:
@@ -210,6 +281,13 @@ def _path(loc: tuple) -> str:
         else:
             parts.append(("." if parts else "") + str(item))
     return "".join(parts)
+
+
+def _key(loc: tuple) -> str:
+    """The path with list indices as ``[]``, the key of ``_HINTS``."""
+    return "".join(
+        "[]" if isinstance(p, int) else ("." if i else "") + str(p) for i, p in enumerate(loc)
+    )
 
 
 def _lookup(data: Any, loc: tuple) -> Any:
@@ -221,27 +299,120 @@ def _lookup(data: Any, loc: tuple) -> Any:
     return data
 
 
+def _show(value: Any, width: int = 70) -> str:
+    """The value received, as one short line."""
+    text = repr(value)
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
+def _strip_optional(annotation: Any) -> Any:
+    while True:
+        origin = typing.get_origin(annotation)
+        if origin is Annotated:
+            annotation = typing.get_args(annotation)[0]
+        elif origin in (typing.Union, types.UnionType):
+            members = [a for a in typing.get_args(annotation) if a is not type(None)]
+            if len(members) != 1:
+                return annotation
+            annotation = members[0]
+        else:
+            return annotation
+
+
+def _section_at(loc: tuple) -> type[BaseModel] | None:
+    """The section model that the location ``loc`` points into (None if not a section)."""
+    annotation: Any = Scenario
+    for item in loc:
+        annotation = _strip_optional(annotation)
+        if isinstance(item, int):
+            if typing.get_origin(annotation) is not list:
+                return None
+            annotation = typing.get_args(annotation)[0]
+        elif isinstance(annotation, type) and issubclass(annotation, BaseModel):
+            field = annotation.model_fields.get(str(item))
+            if field is None:
+                return None
+            annotation = field.annotation
+        else:
+            return None
+    annotation = _strip_optional(annotation)
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    return None
+
+
+def _unknown_key(source: str, loc: tuple, data: dict) -> str:
+    key = str(loc[-1])
+    where = _path(loc)
+    section = _section_at(loc[:-1])
+    allowed = list(section.model_fields) if section is not None else []
+    close = difflib.get_close_matches(key, allowed, n=1, cutoff=0.6)
+    got = f"got {key} = {_show(_lookup(data, loc), 50)}"
+    if close:
+        fix = f"did you mean {close[0]!r}? Fix the spelling or remove the key"
+    else:
+        fix = "remove it" + (f" (keys allowed here: {', '.join(allowed)})" if allowed else "")
+    return f"{source}: {where}: unknown key ({got}); {fix}"
+
+
+def _expected(err: Any) -> str:
+    """What a field expects, from one pydantic error (without the leading 'expected ')."""
+    kind, ctx = err["type"], err.get("ctx") or {}
+    if kind in _EXPECTED:
+        return _EXPECTED[kind]
+    if kind == "greater_than":
+        return f"a number > {ctx['gt']}"
+    if kind == "greater_than_equal":
+        return f"a number >= {ctx['ge']}"
+    if kind == "less_than":
+        return f"a number < {ctx['lt']}"
+    if kind == "less_than_equal":
+        return f"a number <= {ctx['le']}"
+    if kind == "literal_error":
+        return f"one of {ctx['expected']}"
+    if kind == "too_short":
+        return f"at least {ctx['min_length']} item(s)"
+    if kind == "too_long":
+        return f"at most {ctx['max_length']} item(s)"
+    msg = str(err["msg"])
+    for prefix in ("Value error, ", "Input should be "):
+        if msg.startswith(prefix):
+            msg = msg[len(prefix) :]
+    return msg[0].lower() + msg[1:] if msg else msg
+
+
+#: errors on a field's value (not its type): their own message is the precise one
+_BOUND_ERRORS = {"greater_than", "greater_than_equal", "less_than", "less_than_equal"}
+
+
 def _format_validation_error(exc: ValidationError, source: str, data: dict) -> str:
+    """One line: file, field path, value received, what is expected (first problem only)."""
     err = exc.errors()[0]
-    # drop pydantic's union-member tags (e.g. 'float', 'list[float]') from the location
-    loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and ("[" in p or p in _TYPE_TAGS)))
+    raw = tuple(err["loc"])
+    if err["type"] == "extra_forbidden":
+        return _unknown_key(source, raw, data)
+    # a union member's tag (e.g. 'list[float]') and what follows it belong to that member's
+    # attempt: report the field itself
+    cut = next((i for i, p in enumerate(raw) if _is_union_tag(p)), len(raw))
+    loc = raw[:cut]
     field = _path(loc) or "<top level>"
-    kind = err["type"]
-    if kind == "extra_forbidden":
-        return f"{source}: {field}: unknown key; remove it or check its spelling against SPEC §10"
-    if kind == "missing":
-        return f"{source}: {field}: required field is missing; add it"
+    key = _key(loc)
+    if err["type"] == "missing":
+        what = _REQUIRED.get(key, _HINTS.get(key, "a value"))
+        return f"{source}: {field}: required key is missing; add {loc[-1]} = <{what}>"
     value = _lookup(data, loc)
-    msg = err["msg"]
-    if msg.startswith("Value error, "):
-        msg = msg[len("Value error, ") :]
-    return f"{source}: {field}: got {value!r}; {msg[0].lower() + msg[1:]}"
-
-
-_TYPE_TAGS = {"float", "int", "str", "bool", "literal['inf']", "list"}
+    if err["type"] in ("value_error", "assertion_error"):
+        text = _expected(err)  # our validators' messages say what is expected
+    elif key in _HINTS and err["type"] not in _BOUND_ERRORS:
+        text = f"expected {_HINTS[key]}"
+    else:
+        text = f"expected {_expected(err)}"
+    return f"{source}: {field}: got {_show(value)}; {text}"
 
 
 def scenario_from_dict(data: dict, source: str = "<dict>") -> Scenario:
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: <top level>: got {_show(data)}; expected a table of keys")
     try:
         scenario = Scenario.model_validate(data)
     except ValidationError as exc:
@@ -254,15 +425,31 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file; every problem is a one-line ``ConfigError``."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such scenario file; check the path") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read the scenario file ({exc})") from None
+    except IsADirectoryError:
+        raise ConfigError(
+            f"{path}: is a directory, not a scenario file; give the path of a .toml file"
+        ) from None
+    except PermissionError:
+        raise ConfigError(f"{path}: permission denied; make the scenario file readable") from None
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        raise ConfigError(f"{path}: cannot read the scenario file ({reason}); check the path") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise ConfigError(
+            f"{path}: line {line}: not UTF-8 text (got byte 0x{raw[exc.start]:02x}); "
+            "save the file with UTF-8 encoding"
+        ) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}; fix the syntax") from None
+        reason = " ".join(str(exc).split())
+        raise ConfigError(f"{path}: not valid TOML: {reason}; fix the syntax there") from None
     return scenario_from_dict(data, source=str(path))
 
 
@@ -272,15 +459,23 @@ def _length_ok(value: Any, allowed: tuple[int, ...]) -> bool:
 
 def check_consistency(s: Scenario, source: str) -> None:
     """Checks that need more than one field: lengths against n, times against the run."""
-    n = 2  # the planar arm; a robot registry will set this per model
-    m = 2
+    n, m = _N, _M
     sim = s.simulation
 
     def fail(field: str, value: Any, expected: str) -> None:
-        raise ConfigError(f"{source}: {field}: got {value!r}; {expected}")
+        raise ConfigError(f"{source}: {field}: got {_show(value)}; {expected}")
+
+    def missing(field: str, expected: str) -> None:
+        raise ConfigError(f"{source}: {field}: required key is missing; {expected}")
 
     if s.n_steps < 1:
-        fail("simulation.duration", sim.duration, f"expected at least one step of dt = {sim.dt}")
+        fail(
+            "simulation.duration",
+            sim.duration,
+            f"expected at least one step of dt = {sim.dt} s (duration >= dt)",
+        )
+    if not s.targets:
+        missing("targets", "add a [[targets]] table with t = 0.0 and q = [<q1>, <q2>]")
     for name in ("q0", "dq0"):
         value = getattr(s.robot, name)
         if len(value) != n:
@@ -330,12 +525,13 @@ def check_consistency(s: Scenario, source: str) -> None:
         fail("controller.pid.i_max", pid.i_max, "expected limits >= 0")
     ap = s.controller.action_prior
     if ap is not None:
-        if ap.kind == "constant" and (ap.u is None or len(ap.u) != n):
-            fail(
+        if ap.kind == "constant" and ap.u is None:
+            missing(
                 "controller.action_prior.u",
-                ap.u,
-                f"expected a list of {n} torques for kind = 'constant'",
+                f"kind = 'constant' needs u = [<u1>, <u2>] ({n} torques, N·m)",
             )
+        if ap.u is not None and len(ap.u) != n:
+            fail("controller.action_prior.u", ap.u, f"expected a list of {n} torques (N·m)")
         if not _length_ok(ap.precision, (n,)):
             fail(
                 "controller.action_prior.precision",
@@ -360,7 +556,9 @@ def check_consistency(s: Scenario, source: str) -> None:
     last = -1.0
     for i, tgt in enumerate(s.targets):
         if len(tgt.q) != n:
-            fail(f"targets[{i}].q", tgt.q, f"expected a list of {n} joint angles")
+            fail(f"targets[{i}].q", tgt.q, f"expected a list of {n} joint angles (rad)")
+        if not all(math.isfinite(x) for x in tgt.q):
+            fail(f"targets[{i}].q", tgt.q, "expected finite joint angles (rad)")
         if tgt.t >= sim.duration:
             fail(
                 f"targets[{i}].t",
@@ -368,10 +566,18 @@ def check_consistency(s: Scenario, source: str) -> None:
                 f"expected a time before the end of the run ({sim.duration} s)",
             )
         if tgt.t <= last and i > 0:
-            fail(f"targets[{i}].t", tgt.t, "expected targets in increasing time order")
+            fail(
+                f"targets[{i}].t",
+                tgt.t,
+                f"expected targets in increasing time order (after targets[{i - 1}].t = {last})",
+            )
         last = tgt.t
     if s.step_of(s.targets[0].t) != 0:
-        fail("targets[0].t", s.targets[0].t, "expected the first target at t = 0")
+        fail(
+            "targets[0].t",
+            s.targets[0].t,
+            "expected the first target at t = 0.0 (the goal in force from the start)",
+        )
     dims = {"encoder": n, "velocity": n, "camera": m}
     for i, f in enumerate(s.faults):
         if f.t_start >= sim.duration:
@@ -381,7 +587,12 @@ def check_consistency(s: Scenario, source: str) -> None:
                 f"expected a time within the run (< {sim.duration} s)",
             )
         if f.t_end is not None and not (f.t_start < f.t_end <= sim.duration):
-            fail(f"faults[{i}].t_end", f.t_end, f"expected t_start < t_end <= {sim.duration} s")
+            fail(
+                f"faults[{i}].t_end",
+                f.t_end,
+                f"expected t_start ({f.t_start} s) < t_end <= duration ({sim.duration} s); "
+                "omit t_end for a fault until the end of the run",
+            )
         if f.channels is not None:
             bad = [c for c in f.channels if c >= dims[f.sensor]]
             if bad or not f.channels:
@@ -392,12 +603,17 @@ def check_consistency(s: Scenario, source: str) -> None:
                 )
         need = {"bias": "value", "gain": "value", "drift": "rate", "noise": "sigma"}.get(f.kind)
         if need is not None and getattr(f, need) is None:
-            fail(f"faults[{i}].{need}", None, f"a '{f.kind}' fault needs '{need}'")
+            what = {"value": "a number", "rate": "a rate per s", "sigma": "a std. dev. >= 0"}
+            missing(
+                f"faults[{i}].{need}",
+                f"a '{f.kind}' fault needs it: add {need} = <{what[need]}>",
+            )
         if f.sensor == "camera" and not cam.enabled:
             fail(
                 f"faults[{i}].sensor",
                 f.sensor,
-                "the camera is disabled; enable it or drop the fault",
+                "the camera is disabled (sensors.camera.enabled = false); "
+                "set it to true or remove this fault",
             )
     for i, d in enumerate(s.disturbances):
         if d.t_start >= sim.duration:

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ftaic.linalg import rmatvec
 from ftaic.robots.base import Array
 
 
@@ -131,13 +132,13 @@ def grad_free_energy_uaic_mu_x(
     :mod:`ftaic.inference.uaic`). ``jac_v`` is ∂g_v/∂μ_q, shape (..., m, n).
     """
     n = eps_yq.shape[-1]
-    camera = np.einsum("...mi,...m->...i", jac_v, prec_yv * eps_yv)
+    camera = rmatvec(jac_v, prec_yv * eps_yv)
     g_q = -prec_yq * eps_yq - camera + prec_x[..., :n] * eps_x[..., :n]
     g_dq = -prec_ydq * eps_ydq + prec_x[..., n:] * eps_x[..., n:]
     grad = np.concatenate([g_q, g_dq], axis=-1)
     if eps_u is not None:
         assert dfstar_dmu_x is not None and prec_u is not None
-        grad = grad - np.einsum("...ui,...u->...i", dfstar_dmu_x, prec_u * eps_u)
+        grad = grad - rmatvec(dfstar_dmu_x, prec_u * eps_u)
     return grad
 
 
@@ -211,7 +212,7 @@ def grad_free_energy_aic(
             + P_{\mu'}\varepsilon_{\mu'}, \quad
         \frac{\partial F}{\partial\mu''} = P_{\mu'}\varepsilon_{\mu'}
     """
-    camera = np.einsum("...mi,...m->...i", jac_v, prec_yv * eps_yv)
+    camera = rmatvec(jac_v, prec_yv * eps_yv)
     d_mu = -prec_yq * eps_yq - camera + prec_mu * eps_mu
     d_mu_p = -prec_ydq * eps_ydq + prec_mu * eps_mu + prec_mu_p * eps_mu_p
     d_mu_pp = prec_mu_p * eps_mu_p
@@ -235,5 +236,5 @@ def action_gradient_aic(
     """
     grad = prec_ydq * eps_ydq + prec_yq * eps_yq
     if jac_v is not None:
-        grad = grad + np.einsum("...mi,...m->...i", jac_v, prec_yv * eps_yv)
+        grad = grad + rmatvec(jac_v, prec_yv * eps_yv)
     return grad

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ftaic.linalg import matvec
 from ftaic.robots.base import Array
 
 
@@ -48,4 +49,4 @@ def integral_update(iota: Array, error: Array, dt: float, gains: PIDGains) -> Ar
 
 def pid_action(error: Array, error_rate: Array, iota: Array, gains: PIDGains) -> Array:
     """f* = K_p e + K_d ė + K_i ι with e = μ_d − μ_q and ė = q̇_d − μ_q̇ (all (..., n))."""
-    return error @ gains.kp.T + error_rate @ gains.kd.T + iota @ gains.ki.T
+    return matvec(gains.kp, error) + matvec(gains.kd, error_rate) + matvec(gains.ki, iota)

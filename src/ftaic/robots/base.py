@@ -12,6 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ftaic.errors import NumericalError
+from ftaic.linalg import dot, matvec
 
 Array = NDArray[np.float64]
 
@@ -31,11 +32,11 @@ def cholesky_solve(matrix: Array, rhs: Array) -> Array:
     n = rhs.shape[-1]
     y = np.empty(np.broadcast_shapes(chol.shape[:-1], rhs.shape), dtype=float)
     for i in range(n):  # forward substitution, L y = b
-        acc = rhs[..., i] - np.einsum("...j,...j->...", chol[..., i, :i], y[..., :i])
+        acc = rhs[..., i] - dot(chol[..., i, :i], y[..., :i])
         y[..., i] = acc / chol[..., i, i]
     x = np.empty_like(y)
     for i in reversed(range(n)):  # back substitution, L^T x = y
-        acc = y[..., i] - np.einsum("...j,...j->...", chol[..., i + 1 :, i], x[..., i + 1 :])
+        acc = y[..., i] - dot(chol[..., i + 1 :, i], x[..., i + 1 :])
         x[..., i] = acc / chol[..., i, i]
     return x
 
@@ -75,11 +76,7 @@ class Robot(ABC):
     def bias_torque(self, q: Array, dq: Array) -> Array:
         """C(q, q̇) q̇ + D q̇ + G(q), shape (..., n)."""
         c = self.coriolis_matrix(q, dq)
-        return (
-            np.einsum("...ij,...j->...i", c, dq)
-            + dq @ self.damping_matrix().T
-            + self.gravity_torque(q)
-        )
+        return matvec(c, dq) + matvec(self.damping_matrix(), dq) + self.gravity_torque(q)
 
     def forward_dynamics(self, q: Array, dq: Array, u: Array) -> Array:
         """q̈ = M(q)⁻¹ (u − C q̇ − D q̇ − G), by a Cholesky solve."""
@@ -87,11 +84,11 @@ class Robot(ABC):
 
     def inverse_dynamics(self, q: Array, dq: Array, ddq: Array) -> Array:
         """u = M(q) q̈ + C q̇ + D q̇ + G."""
-        return np.einsum("...ij,...j->...i", self.mass_matrix(q), ddq) + self.bias_torque(q, dq)
+        return matvec(self.mass_matrix(q), ddq) + self.bias_torque(q, dq)
 
     def kinetic_energy(self, q: Array, dq: Array) -> Array:
         """½ q̇ᵀ M(q) q̇."""
-        return 0.5 * np.einsum("...i,...ij,...j->...", dq, self.mass_matrix(q), dq)
+        return 0.5 * dot(dq, matvec(self.mass_matrix(q), dq))
 
     def max_task_jacobian_gram_eigenvalue(self) -> float:
         """An upper estimate of λ_max(Jᵀ J) over the joint space (used for step stability)."""

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ftaic.linalg import matmul
 from ftaic.robots.base import Array, Robot
 
 
@@ -53,5 +54,7 @@ class DistortedCamera:
 
     def mean_and_jacobian(self, q: Array) -> tuple[Array, Array]:
         p = self.robot.end_effector_position(q)
-        jac = barrel_distortion_jacobian(p, self.distortion) @ self.robot.end_effector_jacobian(q)
+        jac = matmul(
+            barrel_distortion_jacobian(p, self.distortion), self.robot.end_effector_jacobian(q)
+        )
         return barrel_distortion(p, self.distortion), jac

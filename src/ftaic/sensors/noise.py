@@ -37,8 +37,15 @@ class BatchNormalStream:
 
 def trial_generators(seeds: Sequence[int | np.random.SeedSequence], stream: int, streams: int = 3):
     """One Generator per trial for stream ``stream`` of ``streams`` spawned from each seed."""
+    if not 0 <= stream < streams:
+        raise ValueError(f"stream {stream} out of range for {streams} streams")
     out = []
     for seed in seeds:
         ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-        out.append(np.random.default_rng(ss.spawn(streams)[stream]))
+        # child ``stream`` of ss, derived without ss.spawn(): spawn() mutates the caller's
+        # SeedSequence, so a reused (or twice-consulted) seed would give different noise
+        child = np.random.SeedSequence(
+            ss.entropy, spawn_key=(*ss.spawn_key, stream), pool_size=ss.pool_size
+        )
+        out.append(np.random.default_rng(child))
     return out

@@ -1,0 +1,37 @@
+"""Shared fixtures. GP models are cached under $FTAIC_CACHE_DIR (CI sets it per clone)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from ftaic.scenario import Scenario, load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "scenarios"
+
+
+def noise_free(s: Scenario) -> Scenario:
+    """The same scenario with every sensor sigma set to 0 (the GP is then fitted noise-free)."""
+    return s.updated(
+        {"sensors": {"encoder": {"sigma": 0.0}, "velocity": {"sigma": 0.0}, "camera": {"sigma": 0.0}}}
+    )
+
+
+@pytest.fixture(scope="session")
+def paper_healthy() -> Scenario:
+    return load_scenario(SCENARIOS / "paper_healthy.toml")
+
+
+def shortened(s: Scenario, duration: float) -> Scenario:
+    """The scenario cut to ``duration`` s, dropping the events after it."""
+    data = s.model_dump()
+    data["simulation"]["duration"] = duration
+    data["targets"] = [t for t in data["targets"] if t["t"] < duration]
+    data["faults"] = [f for f in data["faults"] if f["t_start"] < duration]
+    for f in data["faults"]:
+        if f.get("t_end") is not None and f["t_end"] > duration:
+            f["t_end"] = None
+    data["disturbances"] = [d for d in data["disturbances"] if d["t_start"] < duration]
+    return s.updated(data)
