@@ -15,7 +15,13 @@ SCENARIOS = ROOT / "scenarios"
 def noise_free(s: Scenario) -> Scenario:
     """The same scenario with every sensor sigma set to 0 (the GP is then fitted noise-free)."""
     return s.updated(
-        {"sensors": {"encoder": {"sigma": 0.0}, "velocity": {"sigma": 0.0}, "camera": {"sigma": 0.0}}}
+        {
+            "sensors": {
+                "encoder": {"sigma": 0.0},
+                "velocity": {"sigma": 0.0},
+                "camera": {"sigma": 0.0},
+            }
+        }
     )
 
 

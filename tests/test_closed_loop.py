@@ -91,7 +91,16 @@ def test_camera_at_lower_frame_rate_skips_missing_frames(paper_healthy):
 def test_summary_fields(paper_healthy):
     r = simulate(shortened(paper_healthy, 1.0))
     sm = summary(r)
-    for key in ("e_ss", "rmse_belief", "settling_time", "overshoot_pct", "detections",
-                "false_alarms", "wall_time_s", "ftaic_version", "seed"):
+    for key in (
+        "e_ss",
+        "rmse_belief",
+        "settling_time",
+        "overshoot_pct",
+        "detections",
+        "false_alarms",
+        "wall_time_s",
+        "ftaic_version",
+        "seed",
+    ):
         assert key in sm
     assert len(sm["e_ss"]) == 2 and sm["seed"] == paper_healthy.simulation.seed

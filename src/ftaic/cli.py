@@ -5,16 +5,18 @@ Exit codes (SPEC §11): 0 ok, 2 user error (bad file, bad option), 1 internal er
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
+import traceback
 import warnings
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, TextIO
 
 import typer
 
 from ftaic import __version__
-from ftaic.errors import FtaicError
+from ftaic.errors import ConfigError, FtaicError
 
 app = typer.Typer(
     add_completion=False,
@@ -43,16 +45,55 @@ def _root(
 
 
 def _progress(label: str):
+    """A progress bar on stderr, only on a terminal (pipes and log files stay clean)."""
+    from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
+    console = Console(stderr=True)
     progress = Progress(
         TextColumn(label),
         BarColumn(),
         TextColumn("{task.percentage:>3.0f}%"),
         TimeRemainingColumn(),
+        console=console,
         transient=True,
+        disable=not console.is_terminal,
     )
     return progress
+
+
+def _check_every(value: int) -> int:
+    if value < 1:
+        raise typer.BadParameter(f"got {value}; expected an integer >= 1 (write every K-th step)")
+    return value
+
+
+def _check_seed(value: int | None) -> int | None:
+    if value is not None and value < 0:
+        raise typer.BadParameter(f"got {value}; expected an integer >= 0")
+    return value
+
+
+def _check_out(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise FtaicError(f"--out: got {out}; it is a file, expected a folder")
+
+
+def _make_out_dir(out: Path) -> None:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise FtaicError(f"--out: got {out}; it is a file, expected a folder") from None
+    except OSError as exc:
+        raise FtaicError(
+            f"--out: got {out}; cannot create the folder ({exc.strerror or exc}); choose another"
+        ) from None
+
+
+def _name_source(text: str, path: str) -> str:
+    """The library names a scenario built without a file name 'scenario': name the file."""
+    prefix = "scenario: "
+    return f"{path}: {text[len(prefix) :]}" if text.startswith(prefix) else text
 
 
 @app.command()
@@ -60,32 +101,53 @@ def simulate(
     scenario: Annotated[Path, typer.Argument(help="Scenario TOML file (SPEC §10).")],
     out: Annotated[Path, typer.Option("--out", help="Output folder.")],
     seed: Annotated[
-        int | None, typer.Option("--seed", help="Override the scenario's seed.")
+        int | None,
+        typer.Option("--seed", callback=_check_seed, help="Override the scenario's seed (>= 0)."),
     ] = None,
     plot: Annotated[bool, typer.Option("--plot", help="Also write response.png.")] = False,
-    every: Annotated[int, typer.Option("--every", min=1, help="Write every K-th step.")] = 1,
+    every: Annotated[
+        int, typer.Option("--every", callback=_check_every, help="Write every K-th step (>= 1).")
+    ] = 1,
 ) -> None:
     """Run one scenario; write trajectory.csv, summary.json, scenario.toml (and response.png)."""
-    from ftaic.metrics import summary
     from ftaic.scenario import load_scenario
-    from ftaic.sim.closed_loop import simulate as run
 
-    s = load_scenario(scenario)
-    if seed is not None and seed < 0:
-        raise FtaicError(f"--seed: got {seed}; expected a seed >= 0")
+    s = load_scenario(scenario)  # before the heavy imports: a bad file fails fast
     used_seed = s.simulation.seed if seed is None else seed
     s = s.updated({"simulation": {"seed": used_seed}})
-    out.mkdir(parents=True, exist_ok=True)
-    with _progress(f"simulate {s.name}") as bar:
-        task = bar.add_task("run", total=s.n_steps)
-        result = run(s, progress=lambda k, total: bar.update(task, completed=k))
-    result.to_frame(every).to_csv(out / "trajectory.csv", index=False, float_format="%.10g")
-    (out / "summary.json").write_text(json.dumps(summary(result), indent=2) + "\n")
-    (out / "scenario.toml").write_text(s.to_toml())
-    if plot:
-        from ftaic.plotting import plot_response
 
-        plot_response(result, out / "response.png", [f.t_start for f in s.faults])
+    from ftaic.metrics import summary
+    from ftaic.sim.closed_loop import simulate as run
+
+    _check_out(out)
+    calibration = _calibration_if_needed(s, str(scenario))
+    with warnings.catch_warnings(), _progress(f"simulate {s.name}") as bar:
+        warnings.showwarning = functools.partial(_show_warning, source=str(scenario))
+        task = bar.add_task("run", total=s.n_steps)
+        try:  # the build checks the gradient step's stability (SPEC §5)
+            result = run(
+                s, progress=lambda k, total: bar.update(task, completed=k), calibration=calibration
+            )
+        except ConfigError as exc:
+            raise ConfigError(_name_source(str(exc), str(scenario))) from None
+    _make_out_dir(out)
+    try:
+        result.to_frame(every).to_csv(out / "trajectory.csv", index=False, float_format="%.10g")
+        sm = summary(result)
+        if s.fdi.enabled:
+            from ftaic.diagnosis.evaluation import fdi_summary
+
+            sm.update(fdi_summary(result, s))
+        (out / "summary.json").write_text(json.dumps(sm, indent=2) + "\n")
+        (out / "scenario.toml").write_text(s.to_toml())
+        if plot:
+            from ftaic.plotting import plot_response
+
+            plot_response(result, out / "response.png", [f.t_start for f in s.faults])
+    except OSError as exc:
+        raise FtaicError(
+            f"--out: cannot write into {out} ({exc.strerror or exc}); choose another folder"
+        ) from None
     typer.echo(
         f"wrote {out}/trajectory.csv, summary.json, scenario.toml"
         + (", response.png" if plot else "")
@@ -93,14 +155,125 @@ def simulate(
     )
 
 
-def main() -> None:
-    """Entry point: user errors are one line on stderr and exit code 2; usage errors too."""
-    warnings.filterwarnings("ignore", module="sklearn")
+def _calibration_if_needed(s, source: str):
+    """With the FDI on: the scenario's calibration file, the cache, or one computed now."""
+    if not (s.fdi.enabled and s.fdi.method == "chebyshev"):
+        return None
+    from ftaic.diagnosis.calibration import calibration_for
+
+    with _progress("calibrate") as bar:
+        task = bar.add_task("calibrate", total=s.fdi.calibration_runs + s.fdi.threshold_runs)
+        return calibration_for(
+            s,
+            progress=lambda done, total: bar.update(task, completed=done),
+            announce=lambda text: typer.echo(text, err=True),
+        )
+
+
+@app.command()
+def calibrate(
+    scenario: Annotated[Path, typer.Argument(help="Scenario TOML file; its faults are removed.")],
+    runs: Annotated[int, typer.Option("--runs", help="Healthy runs for the moments (>= 10).")],
+    out: Annotated[Path, typer.Option("--out", help="Calibration file to write (.npz).")],
+    threshold_runs: Annotated[
+        int | None,
+        typer.Option("--threshold-runs", help="Further healthy runs for the run-level level."),
+    ] = None,
+    workers: Annotated[
+        int | None, typer.Option("--workers", help="Processes (default: up to 2 cores).")
+    ] = None,
+) -> None:
+    """Healthy residual moments and run-level statistics of the detector (SPEC §8)."""
+    from ftaic.scenario import load_scenario
+
+    s = load_scenario(scenario)
+    if runs < 10:
+        raise FtaicError(f"--runs: got {runs}; expected at least 10 healthy runs (100+ advised)")
+    if threshold_runs is not None and threshold_runs < 0:
+        raise FtaicError(f"--threshold-runs: got {threshold_runs}; expected >= 0")
+    if workers is not None and workers < 1:
+        raise FtaicError(f"--workers: got {workers}; expected >= 1")
+    if out.exists() and out.is_dir():
+        raise FtaicError(f"--out: got {out}; it is a folder, expected a file name")
+    from ftaic.diagnosis.calibration import (
+        cached_calibration_path,
+        save_calibration,
+    )
+    from ftaic.diagnosis.calibration import calibrate as run_calibration
+
+    counts = {"calibration_runs": runs}
+    if threshold_runs is not None:
+        counts["threshold_runs"] = threshold_runs
+    s = s.updated({"fdi": {"enabled": True, **counts}})
+    total = runs + s.fdi.threshold_runs
+    with _progress(f"calibrate {s.name}") as bar:
+        task = bar.add_task("calibrate", total=total)
+        cal, meta = run_calibration(
+            s, progress=lambda done, _t: bar.update(task, completed=done), workers=workers
+        )
     try:
-        app()  # standalone: usage errors print one line and exit 2
+        save_calibration(cal, meta, out)
+    except OSError as exc:
+        raise FtaicError(f"--out: cannot write {out} ({exc.strerror or exc})") from None
+    save_calibration(cal, meta, cached_calibration_path(s))
+    typer.echo(
+        f"wrote {out}: moments ({s.fdi.moments}) from {runs} healthy runs; largest run-level "
+        f"statistic max d2/n_r = {cal.union_level:.3g} over {s.fdi.threshold_runs} more runs"
+    )
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+def _show_warning(
+    message: Warning | str,
+    category: type[Warning],
+    filename: str,
+    lineno: int,
+    file: TextIO | None = None,
+    line: str | None = None,
+    source: str | None = None,
+) -> None:
+    """Warnings (e.g. a gradient step close to unstable) as one line on stderr."""
+    text = _one_line(str(message))
+    typer.echo(f"warning: {text if source is None else _name_source(text, source)}", err=True)
+
+
+def _run(argv: list[str] | None) -> int:
+    try:
+        code = app(args=argv, prog_name="ftaic", standalone_mode=False)
     except FtaicError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+        typer.echo(f"error: {_one_line(str(exc))}", err=True)
+        return 2
+    except typer.TyperException as exc:  # usage errors: bad option value, missing argument
+        message = _one_line(exc.format_message())
+        if message:  # empty: no arguments at all, the help was printed
+            ctx = getattr(exc, "ctx", None)
+            hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+            typer.echo(f"error: {message}{hint}", err=True)
+        return exc.exit_code
+    except typer.Abort:
+        typer.echo("aborted", err=True)
+        return 1
+    except Exception:
+        traceback.print_exc()
+        typer.echo(
+            "error: internal error in ftaic (a bug): please report the traceback above", err=True
+        )
+        return 1
+    return code if isinstance(code, int) else 0
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point (``argv`` defaults to ``sys.argv[1:]``). Exit codes (SPEC §11): 0 ok; 2 user
+    error (bad scenario file, option or argument: one line on stderr, no traceback); 1 internal
+    error (a bug: the traceback is printed)."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", module="sklearn")
+        warnings.showwarning = _show_warning
+        code = _run(argv)
+    sys.exit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -28,7 +28,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ftaic.linalg import rmatvec as rmatvec_weights
 from ftaic.robots.base import Array, Robot
 from ftaic.sensors.camera import DistortedCamera
 
@@ -107,25 +106,58 @@ class GPCameraModel:
         return int(self.alpha.shape[1])
 
     def kernel_vector(self, q: Array) -> Array:
-        """k(q*, Q) for q* of shape (..., n): shape (..., N)."""
-        diff = q[..., None, :] - self.x_train
-        return self.signal_var * np.exp(-0.5 * np.sum(diff * diff * self.theta, axis=-1))
+        """k(q*, Q) for q* of shape (..., n): shape (..., N).
+
+        The quadratic form is accumulated one input dimension at a time on contiguous
+        (..., N) arrays: fast, and the same bits for a trial whatever its batch.
+        """
+        quad = np.zeros(q.shape[:-1] + (self.x_train.shape[0],))
+        for j in range(self.x_train.shape[1]):
+            d = q[..., j, None] - self.x_train[:, j]
+            quad += self.theta[j] * d * d
+        return self.signal_var * np.exp(-0.5 * quad)
+
+    def _weighted_sums(self, k: Array, with_moments: bool) -> tuple[Array, Array | None]:
+        """Σ_i k_i α_im (..., m) and, if asked, Σ_i k_i α_im q_ij (..., m, n).
+
+        Each sum is a reduction over the contiguous last axis (batch-invariant bits).
+        """
+        m, n = self.alpha.shape[1], self.x_train.shape[1]
+        k_alpha = np.stack([(k * self.alpha[:, o]).sum(axis=-1) for o in range(m)], axis=-1)
+        if not with_moments:
+            return k_alpha, None
+        weights = self._alpha_x  # (m, n, N): α_im q_ij
+        moment = np.stack(
+            [
+                np.stack([(k * weights[o, j]).sum(axis=-1) for j in range(n)], axis=-1)
+                for o in range(m)
+            ],
+            axis=-2,
+        )
+        return k_alpha, moment
+
+    @property
+    def _alpha_x(self) -> Array:
+        cached = self.__dict__.get("_alpha_x_cache")
+        if cached is None:
+            cached = np.ascontiguousarray(
+                np.transpose(self.alpha[:, :, None] * self.x_train[:, None, :], (1, 2, 0))
+            )
+            object.__setattr__(self, "_alpha_x_cache", cached)
+        return cached
 
     def mean(self, q: Array) -> Array:
         """g_v(q*) of Eq. (14), shape (..., m)."""
-        return self.y_mean + self.y_scale * rmatvec_weights(self.alpha, self.kernel_vector(q))
+        k_alpha, _ = self._weighted_sums(self.kernel_vector(q), with_moments=False)
+        return self.y_mean + self.y_scale * k_alpha
 
     def mean_and_jacobian(self, q: Array) -> tuple[Array, Array]:
         """g_v(q*) and ∂g_v/∂q* = −Θ Σ_i (q* − q_i) k(q*, q_i) α_iᵀ (Eq. 14), (..., m, n)."""
-        k = self.kernel_vector(q)
-        weighted = k[..., :, None] * self.alpha  # (..., N, m)
-        k_alpha = weighted.sum(axis=-2)  # (..., m)
-        moment = (weighted[..., :, :, None] * self.x_train[:, None, :]).sum(
-            axis=-3
-        )  # Σ_i k_i α_im q_i
+        k_alpha, moment = self._weighted_sums(self.kernel_vector(q), with_moments=True)
+        assert moment is not None
+        # Σ_i (q* − q_i)_j k_i α_im = q*_j Σ_i k_i α_im − Σ_i k_i α_im q_ij
         jac = -(q[..., None, :] * k_alpha[..., :, None] - moment) * self.theta
-        scale = self.y_scale[:, None]
-        return self.y_mean + self.y_scale * k_alpha, scale * jac
+        return self.y_mean + self.y_scale * k_alpha, self.y_scale[:, None] * jac
 
     # -- fitting -----------------------------------------------------------------------
     @classmethod

@@ -8,10 +8,11 @@ the same bits whatever the leading batch shape (tested in ``tests/test_closed_lo
 
 from __future__ import annotations
 
-import numpy as np
-from numpy.typing import NDArray
+from typing import Any
 
-Array = NDArray[np.float64]
+import numpy as np
+
+Array = np.ndarray[Any, Any]
 
 
 def matvec(a: Array, x: Array) -> Array:

@@ -6,8 +6,11 @@ names the file, the field path, the value received and what is expected (``Confi
 
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
+import types
+import typing
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -156,6 +159,56 @@ class Disturbance(_Section):
     duration: PositiveFloat
 
 
+class ProprioceptiveEstimator(_Section):
+    """F_p (Eq. 19): encoders + velocity sensors + prior, its own precisions (SPEC §9)."""
+
+    encoder: NonNegFloat = 0.02
+    velocity: NonNegFloat = 1.0
+
+
+class VisualEstimator(_Section):
+    """F_v (Eq. 20): camera + prior, its own precision."""
+
+    camera: NonNegFloat = 0.5
+
+
+class StaticThresholds(_Section):
+    """ψ_s of the earlier work's static test on ε_sᵀ ε_s (method = "static_spe")."""
+
+    encoder: PositiveFloat = 1e9
+    velocity: PositiveFloat = 1e9
+    camera: PositiveFloat = 1e9
+
+
+TestName = Literal["controller", "proprioceptive", "visual"]
+_ALL_TESTS: tuple[TestName, ...] = ("controller", "proprioceptive", "visual")
+
+
+class FDI(_Section):
+    enabled: bool = False
+    alpha: Annotated[float, Field(gt=0, le=1)] = 0.05
+    moments: Literal["time_varying", "static"] = "time_varying"
+    threshold_form: Literal["squared", "paper_literal"] = "squared"
+    recovery: Literal["channel", "sensor", "none"] = "channel"
+    #: run-level false-alarm control: "max" raises the threshold to the largest normalised
+    #: statistic of `threshold_runs` healthy runs (per-run false-alarm rate ~ 1/(runs+1))
+    run_level: Literal["none", "max"] = "none"
+    method: Literal["chebyshev", "static_spe"] = "chebyshev"
+    tests: list[TestName] = Field(default_factory=lambda: list(_ALL_TESTS))
+    calibration_runs: Annotated[int, Field(ge=10, le=100000)] = 200
+    threshold_runs: Annotated[int, Field(ge=10, le=100000)] = 200
+    #: a calibration file written by `ftaic calibrate` (else: computed on demand, cached)
+    calibration: str | None = None
+    kappa_mu: PositiveFloat = 200.0
+    prior: NonNegFloat = 1.0
+    exclusion_steps: Annotated[int, Field(ge=1)] = 10
+    refractory_steps: Annotated[int, Field(ge=0)] = 200
+    dominance: Annotated[float, Field(ge=1)] = 3.0
+    proprioceptive: ProprioceptiveEstimator = Field(default_factory=ProprioceptiveEstimator)
+    visual: VisualEstimator = Field(default_factory=VisualEstimator)
+    static_thresholds: StaticThresholds = Field(default_factory=StaticThresholds)
+
+
 class Scenario(_Section):
     name: str = "scenario"
     description: str = ""
@@ -166,6 +219,7 @@ class Scenario(_Section):
     targets: list[Target] = Field(default_factory=list, min_length=1)
     faults: list[FaultSection] = Field(default_factory=list)
     disturbances: list[Disturbance] = Field(default_factory=list)
+    fdi: FDI = Field(default_factory=FDI)
 
     # -- convenience -------------------------------------------------------------------
     @property
@@ -208,7 +262,7 @@ _N = 2
 _M = 2
 
 _WEIGHTS = f"a number >= 0 or a list of {_N} numbers >= 0 (one per joint)"
-_GAIN = f"a number, a list of {_N} numbers (diagonal) or a {_N}x{_N} matrix"
+_GAIN = f"a number, a list of {_N} numbers or a {_N}x{_N} matrix"
 
 #: What a field accepts, keyed by its path (list indices written ``[]``). Used for type errors
 #: on these fields: for a union type pydantic only reports why its first member failed (e.g.
@@ -387,7 +441,9 @@ _BOUND_ERRORS = {"greater_than", "greater_than_equal", "less_than", "less_than_e
 
 def _format_validation_error(exc: ValidationError, source: str, data: dict) -> str:
     """One line: file, field path, value received, what is expected (first problem only)."""
-    err = exc.errors()[0]
+    errors = exc.errors()
+    # a misspelt key also makes the key it should have been "missing": report the typo
+    err = next((e for e in errors if e["type"] == "extra_forbidden"), errors[0])
     raw = tuple(err["loc"])
     if err["type"] == "extra_forbidden":
         return _unknown_key(source, raw, data)
@@ -436,7 +492,9 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ConfigError(f"{path}: permission denied; make the scenario file readable") from None
     except OSError as exc:
         reason = exc.strerror or str(exc)
-        raise ConfigError(f"{path}: cannot read the scenario file ({reason}); check the path") from None
+        raise ConfigError(
+            f"{path}: cannot read the scenario file ({reason}); check the path"
+        ) from None
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -479,7 +537,7 @@ def check_consistency(s: Scenario, source: str) -> None:
     for name in ("q0", "dq0"):
         value = getattr(s.robot, name)
         if len(value) != n:
-            fail(f"robot.{name}", value, f"expected a list of {n} numbers (one per joint)")
+            fail(f"robot.{name}", value, f"expected {_HINTS[f'robot.{name}']}")
         if not all(math.isfinite(x) for x in value):
             fail(f"robot.{name}", value, "expected finite numbers")
     prec = s.controller.precision
@@ -493,14 +551,16 @@ def check_consistency(s: Scenario, source: str) -> None:
             fail(
                 f"controller.precision.{name}",
                 getattr(prec, name),
-                f"expected a number or a list of {allowed[0]} numbers",
+                f"expected {_HINTS[f'controller.precision.{name}']}",
             )
-    prior_len = (2 * n,) if s.controller.type == "uaic" else (n,)
+    uaic = s.controller.type == "uaic"
+    prior_len = (2 * n,) if uaic else (n,)
     if not _length_ok(prec.prior, prior_len):
         fail(
             "controller.precision.prior",
             prec.prior,
-            f"expected a number or a list of {prior_len[0]} numbers for the {s.controller.type}",
+            f"expected a number >= 0 or a list of {prior_len[0]} numbers >= 0 for the "
+            f"{s.controller.type} ({'q then dq' if uaic else 'one per joint'})",
         )
     pid = s.controller.pid
     for name in ("kp", "kd", "ki"):
@@ -513,13 +573,9 @@ def check_consistency(s: Scenario, source: str) -> None:
             )
         )
         if not ok:
-            fail(
-                f"controller.pid.{name}",
-                value,
-                f"expected a number, a list of {n} numbers or a {n}x{n} matrix",
-            )
+            fail(f"controller.pid.{name}", value, f"expected {_GAIN}")
     if not _length_ok(pid.i_max, (n,)):
-        fail("controller.pid.i_max", pid.i_max, f"expected a number or a list of {n} numbers")
+        fail("controller.pid.i_max", pid.i_max, f"expected {_HINTS['controller.pid.i_max']}")
     i_max = pid.i_max if isinstance(pid.i_max, list) else [pid.i_max]
     if any(x < 0 for x in i_max):
         fail("controller.pid.i_max", pid.i_max, "expected limits >= 0")

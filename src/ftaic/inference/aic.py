@@ -21,6 +21,7 @@ from ftaic.inference.base import (
     sensory_errors,
     stacked_residual,
 )
+from ftaic.inference.estimator import Innovation
 from ftaic.inference.free_energy import (
     action_gradient_aic,
     free_energy_aic,
@@ -78,14 +79,30 @@ class AIC:
             mu=q0.copy(), mu_p=zero, mu_pp=zero.copy(), u=zero.copy(), precision=precision
         )
 
+    def prepare(self, state: AICState, reading: Reading) -> Innovation:
+        """The step's sensory prediction errors at μ̃_{k−1} (the FDI residual)."""
+        s = self.settings
+        g_v, jac_v = camera_prediction(self.camera, state.mu, s.camera_dim)
+        errors, present = sensory_errors(
+            reading, state.mu, state.mu_p, g_v, self.camera is not None
+        )
+        mu_x = state.mu_x
+        return Innovation(
+            mu_x, mu_x, g_v, jac_v, errors, present, stacked_residual(errors, present)
+        )
+
     def step(
-        self, state: AICState, reading: Reading, goal: Array
+        self,
+        state: AICState,
+        reading: Reading,
+        goal: Array,
+        prepared: Innovation | None = None,
     ) -> tuple[AICState, Array, StepDiagnostics]:
+        """One control step; ``prepared`` is this step's :meth:`prepare` if already taken."""
         s, prec = self.settings, state.precision
         use_camera = self.camera is not None
-        g_v, jac_v = camera_prediction(self.camera, state.mu, s.camera_dim)
-        errors, present = sensory_errors(reading, state.mu, state.mu_p, g_v, use_camera)
-        residual = stacked_residual(errors, present)
+        innov = self.prepare(state, reading) if prepared is None else prepared
+        errors, g_v, jac_v, residual = innov.errors, innov.g_v, innov.jac_v, innov.residual
         eps_mu, eps_mu_p = model_prediction_errors_aic(state.mu, state.mu_p, state.mu_pp, goal)
         d_mu, d_mu_p, d_mu_pp = grad_free_energy_aic(
             *errors, jac_v, eps_mu, eps_mu_p, prec.yq, prec.ydq, prec.yv, s.prec_mu, s.prec_mu_p

@@ -40,10 +40,13 @@ class StepDiagnostics:
     eps_yv: Array
     eps_prior: Array
     eps_u: Array
-    terms: FreeEnergyTerms
+    terms: FreeEnergyTerms | None
 
     @property
     def F(self) -> Array:
+        """F at the updated belief; NaN when the controller was told not to evaluate it."""
+        if self.terms is None:
+            return np.full(self.residual.shape[:-1], np.nan)
         return self.terms.total
 
 

@@ -28,22 +28,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ftaic.inference.base import (
-    CameraModel,
-    StepDiagnostics,
-    camera_prediction,
-    sensory_errors,
-    stacked_residual,
-)
-from ftaic.inference.free_energy import (
-    free_energy_uaic,
-    grad_free_energy_uaic_mu_x,
-    predict_state_constant_velocity,
-)
+from ftaic.inference.base import CameraModel, StepDiagnostics, sensory_errors
+from ftaic.inference.estimator import BeliefEstimator, EstimatorSettings, Innovation
+from ftaic.inference.free_energy import free_energy_uaic
 from ftaic.inference.pid import PIDGains, integral_update, pid_action
 from ftaic.inference.precision import SensoryPrecision
 from ftaic.robots.base import Array, Robot
-from ftaic.robots.integrators import get_integrator
 from ftaic.sensors.reading import Reading
 
 
@@ -89,7 +79,11 @@ class UAICState:
 
 
 class UAIC:
-    """u-AIC: ``state, u, diag = uaic.step(state, reading, goal)``; all arrays batched."""
+    """u-AIC: ``state, u, diag = uaic.step(state, reading, goal)``; all arrays batched.
+
+    ``free_energy=False`` skips evaluating F at the updated belief (one camera-model call
+    less per step; ``diag.F`` is then NaN), for Monte Carlo runs that need only residuals.
+    """
 
     kind = "uaic"
 
@@ -98,13 +92,27 @@ class UAIC:
         settings: UAICSettings,
         camera: CameraModel | None = None,
         robot: Robot | None = None,
+        free_energy: bool = True,
     ) -> None:
-        if settings.prediction == "dynamics" and robot is None:
-            raise ValueError("prediction = 'dynamics' needs the robot model")
         self.settings = settings
         self.camera = camera
         self.robot = robot
-        self._integrate = get_integrator(settings.integrator)
+        self.free_energy = free_energy
+        self.estimator = BeliefEstimator(
+            EstimatorSettings(
+                n=settings.n,
+                camera_dim=settings.camera_dim,
+                dt=settings.dt,
+                kappa_mu=settings.kappa_mu,
+                prec_x=settings.prec_x,
+                prediction=settings.prediction,
+                belief_start=settings.belief_start,
+                belief_steps=settings.belief_steps,
+                integrator=settings.integrator,
+            ),
+            camera,
+            robot,
+        )
 
     def initial_state(self, q0: Array, dq0: Array, precision: SensoryPrecision) -> UAICState:
         """μ_x(0) = [q(0), q̇(0)], μ_u(0) = 0, ι(0) = 0 (batch shape from ``q0``)."""
@@ -119,18 +127,17 @@ class UAIC:
         )
 
     # -- the step's parts, each one equation -------------------------------------------
+    def applied_torque(self, state: UAICState) -> Array:
+        """The torque the plant integrated over the last step, u_{k−1−delay}."""
+        return state.u_hist[..., self.settings.control_delay_steps, :]
+
     def predict(self, state: UAICState) -> Array:
         """x̂_k from μ_{x,k−1}: Eq. (12), or one model step with the applied torque."""
-        s = self.settings
-        if s.prediction == "dynamics":
-            assert self.robot is not None
-            n = s.n
-            u_applied = state.u_hist[..., s.control_delay_steps, :]
-            q, dq = self._integrate(
-                self.robot, state.mu_x[..., :n], state.mu_x[..., n:], u_applied, s.dt
-            )
-            return np.concatenate([q, dq], axis=-1)
-        return predict_state_constant_velocity(state.mu_x, s.dt)
+        return self.estimator.predict(state.mu_x, self.applied_torque(state))
+
+    def prepare(self, state: UAICState, reading: Reading) -> Innovation:
+        """The step's prediction and innovation (the FDI residual), before any update."""
+        return self.estimator.innovation(state.mu_x, reading, self.applied_torque(state))
 
     def goal_steering(self, mu_x: Array, iota: Array, goal: Array) -> tuple[Array, Array]:
         """ι update and f*(μ_x, μ_d) (the PID on the beliefs), Eq. (16)'s mean."""
@@ -160,39 +167,36 @@ class UAIC:
         return state.mu_u - s.dt * s.kappa_u * grad
 
     def step(
-        self, state: UAICState, reading: Reading, goal: Array
+        self,
+        state: UAICState,
+        reading: Reading,
+        goal: Array,
+        prepared: Innovation | None = None,
     ) -> tuple[UAICState, Array, StepDiagnostics]:
+        """One control step; ``prepared`` is this step's :meth:`prepare` if already taken."""
         s, n, prec = self.settings, self.settings.n, state.precision
-        use_camera = self.camera is not None
-        x_hat = self.predict(state)
-        mu = x_hat if s.belief_start == "prediction" else state.mu_x
-        residual = None
-        for _ in range(s.belief_steps):
-            g_v, jac_v = camera_prediction(self.camera, mu[..., :n], s.camera_dim)
-            errors, present = sensory_errors(reading, mu[..., :n], mu[..., n:], g_v, use_camera)
-            if residual is None:
-                residual = stacked_residual(errors, present)
-            grad = grad_free_energy_uaic_mu_x(
-                *errors, jac_v, mu - x_hat, prec.yq, prec.ydq, prec.yv, s.prec_x
-            )
-            mu = mu - s.dt * s.kappa_mu * grad
-        assert residual is not None
+        innov = self.prepare(state, reading) if prepared is None else prepared
+        mu = self.estimator.update(innov, reading, prec)
         f_star, iota = self.goal_steering(mu, state.iota, goal)
         mu_u = self.action(state, f_star, goal)
-        # F at the updated belief, term by term (Eq. 11)
-        g_v = (
-            self.camera.mean(mu[..., :n])
-            if self.camera is not None
-            else np.zeros(mu.shape[:-1] + (s.camera_dim,))
-        )
-        errors, present = sensory_errors(reading, mu[..., :n], mu[..., n:], g_v, use_camera)
-        eps_x, eps_u = mu - x_hat, mu_u - f_star
-        terms = free_energy_uaic(
-            *errors, eps_x, eps_u, prec.yq, prec.ydq, prec.yv, s.prec_x, s.prec_u, present
-        )
+        eps_x, eps_u = mu - innov.x_hat, mu_u - f_star
+        if self.free_energy:  # F at the updated belief, term by term (Eq. 11)
+            g_v = (
+                self.camera.mean(mu[..., :n])
+                if self.camera is not None
+                else np.zeros(mu.shape[:-1] + (s.camera_dim,))
+            )
+            errors, present = sensory_errors(
+                reading, mu[..., :n], mu[..., n:], g_v, self.camera is not None
+            )
+            terms = free_energy_uaic(
+                *errors, eps_x, eps_u, prec.yq, prec.ydq, prec.yv, s.prec_x, s.prec_u, present
+            )
+        else:
+            errors, terms = innov.errors, None
         u_hist = np.concatenate([mu_u[..., None, :], state.u_hist[..., :-1, :]], axis=-2)
         new_state = replace(state, mu_x=mu, mu_u=mu_u, iota=iota, u_hist=u_hist)
-        diag = StepDiagnostics(residual, *errors, eps_x, eps_u, terms)
+        diag = StepDiagnostics(innov.residual, *errors, eps_x, eps_u, terms)
         return new_state, mu_u, diag
 
     def stability_number(self, jac_gram_max: float, precision: SensoryPrecision) -> float:

@@ -7,6 +7,7 @@ Every method accepts arrays with any leading batch axes (the trial axis first, S
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -14,7 +15,7 @@ from numpy.typing import NDArray
 from ftaic.errors import NumericalError
 from ftaic.linalg import dot, matvec
 
-Array = NDArray[np.float64]
+Array = NDArray[Any]  # float arrays; bool masks share the alias
 
 
 def cholesky_solve(matrix: Array, rhs: Array) -> Array:

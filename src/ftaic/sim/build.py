@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ftaic.diagnosis.fdi import Calibration, FDISettings, FDISystem
+from ftaic.diagnosis.isolation import IsolationSettings
 from ftaic.errors import ConfigError
 from ftaic.gp import GPSettings, fitted_camera_model
 from ftaic.inference import (
@@ -19,6 +21,7 @@ from ftaic.inference import (
     SensoryPrecision,
     UAICSettings,
 )
+from ftaic.inference.estimator import EstimatorSettings
 from ftaic.robots import Robot, make_robot
 from ftaic.scenario import Scenario, as_vector, scenario_gp_box
 from ftaic.sensors import DistortedCamera, ScheduledFault, SensorSuite
@@ -36,6 +39,11 @@ class RunSetup:
     goals: np.ndarray  # (K, n): μ_d in force at each step
     blocked: np.ndarray  # (K,) bool: the `block` disturbance holds the arm
     n_steps: int
+    fdi: FDISystem | None = None
+
+    def with_calibration(self, calibration: Calibration | None) -> RunSetup:
+        """The same set-up with the detector's healthy moments (``None``: uncalibrated)."""
+        return replace(self, fdi=build_fdi(self.scenario, self.robot, self.controller, calibration))
 
 
 def build_camera_model(s: Scenario, robot: Robot) -> CameraModel | None:
@@ -60,7 +68,9 @@ def build_camera_model(s: Scenario, robot: Robot) -> CameraModel | None:
     return fitted_camera_model(robot, settings)
 
 
-def build_controller(s: Scenario, robot: Robot, camera: CameraModel | None) -> UAIC | AIC:
+def build_controller(
+    s: Scenario, robot: Robot, camera: CameraModel | None, free_energy: bool = True
+) -> UAIC | AIC:
     c, n, dt = s.controller, robot.n, s.simulation.dt
     m = robot.task_dim
     if c.type == "aic":
@@ -107,16 +117,19 @@ def build_controller(s: Scenario, robot: Robot, camera: CameraModel | None) -> U
         integrator=s.simulation.integrator,
         action_prior=action_prior,
     )
-    return UAIC(settings, camera, robot)
+    return UAIC(settings, camera, robot, free_energy=free_energy)
 
 
-def build_run(s: Scenario, source: str = "scenario") -> RunSetup:
-    """Build and check a run; an unstable gradient step is a ConfigError (SPEC §5)."""
+def build_run(s: Scenario, source: str = "scenario", free_energy: bool = True) -> RunSetup:
+    """Build and check a run; an unstable gradient step is a ConfigError (SPEC §5).
+
+    ``free_energy=False`` skips evaluating F each step (Monte Carlo runs that need only
+    residuals and trajectories; the u-AIC then records F as NaN)."""
     robot = make_robot(s.robot.model)
     n, dt, steps = robot.n, s.simulation.dt, s.n_steps
     cam = s.sensors.camera
     camera_model = build_camera_model(s, robot)
-    controller = build_controller(s, robot, camera_model)
+    controller = build_controller(s, robot, camera_model, free_energy)
     p = s.controller.precision
     precision = SensoryPrecision.uniform(n, robot.task_dim, p.encoder, p.velocity, p.camera)
     stability = controller.stability_number(robot.max_task_jacobian_gram_eigenvalue(), precision)
@@ -165,4 +178,57 @@ def build_run(s: Scenario, source: str = "scenario") -> RunSetup:
     for d in s.disturbances:
         k0 = s.step_of(d.t_start)
         blocked[k0 : s.step_of(d.t_start + d.duration)] = True
-    return RunSetup(s, robot, sensors, controller, precision, goals, blocked, steps)
+    setup = RunSetup(s, robot, sensors, controller, precision, goals, blocked, steps)
+    if s.fdi.enabled:
+        setup = setup.with_calibration(None)
+    return setup
+
+
+def fdi_settings(s: Scenario) -> FDISettings:
+    f = s.fdi
+    st = f.static_thresholds
+    return FDISettings(
+        alpha=f.alpha,
+        moments=f.moments,
+        threshold_form=f.threshold_form,
+        recovery=f.recovery,
+        run_level=f.run_level,
+        tests=tuple(f.tests),
+        isolation=IsolationSettings(exclusion_steps=f.exclusion_steps, dominance=f.dominance),
+        refractory_steps=f.refractory_steps,
+        method=f.method,
+        static_thresholds=(st.encoder, st.velocity, st.camera),
+        kappa_mu=f.kappa_mu,
+        prop_encoder=f.proprioceptive.encoder,
+        prop_velocity=f.proprioceptive.velocity,
+        visual_camera=f.visual.camera,
+        prior=f.prior,
+    )
+
+
+def build_fdi(
+    s: Scenario, robot: Robot, controller: UAIC | AIC, calibration: Calibration | None
+) -> FDISystem:
+    """The FDI of a scenario; F_p and F_v predict as the controller does (u-AIC) or by
+    Eq. (12) (AIC)."""
+    c = s.controller
+    n, m, dt = robot.n, robot.task_dim, s.simulation.dt
+    est = EstimatorSettings(
+        n=n,
+        camera_dim=m,
+        dt=dt,
+        prediction=c.prediction if c.type == "uaic" else "constant_velocity",
+        belief_start=c.belief_start,
+        belief_steps=c.belief_steps,
+        integrator=s.simulation.integrator,
+    )
+    return FDISystem(
+        fdi_settings(s),
+        est,
+        controller.camera,
+        robot,
+        n,
+        m,
+        s.sensors.camera.enabled,
+        calibration,
+    )

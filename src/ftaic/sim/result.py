@@ -77,4 +77,31 @@ class SimulationResult:
             for j in range(self.n):
                 cols[f"{prefix}{j + 1}"] = arr[sl, j]
         cols["F"] = self.F[sl]
+        cols.update(self._fdi_columns(sl))
         return pd.DataFrame(cols)
+
+    def _fdi_columns(self, sl: slice) -> dict[str, Any]:
+        """SPEC §11's FDI columns: d2, d2_threshold, alarm, isolated, d2_p, d2_v (+ ours)."""
+        x = self.extra
+        if "alarm" not in x:
+            return {}
+        cols: dict[str, Any] = {}
+        for suffix, test in (("", "controller"), ("_p", "proprioceptive"), ("_v", "visual")):
+            if f"d2_{test}" in x:
+                cols[f"d2{suffix}"] = x[f"d2_{test}"][sl]
+                if suffix == "":
+                    cols["d2_threshold"] = x[f"threshold_{test}"][sl]
+                    cols["alarm"] = x["alarm"][sl].astype(int)
+                    cols["isolated"] = self._isolated_column()[sl]
+        for suffix, test in (("_p", "proprioceptive"), ("_v", "visual")):
+            if f"threshold_{test}" in x:
+                cols[f"d2{suffix}_threshold"] = x[f"threshold_{test}"][sl]
+        return cols
+
+    def _isolated_column(self) -> np.ndarray:
+        from ftaic.diagnosis.fdi import SENSOR_NAMES
+
+        col = np.full(len(self.t), "", dtype=object)
+        for k, sensor, channel in self.extra.get("events", []) or []:
+            col[k] = SENSOR_NAMES[sensor] + ("" if channel < 0 else f":{channel}")
+        return col

@@ -1,0 +1,145 @@
+"""How a run's diagnosis went: false alarms, detection delay, observability, isolation.
+
+Delays are counted from fault onset and from when the fault first becomes observable
+(SPEC §9): a freeze is observable once the true joint has left the frozen value by more
+than 3σ of the encoder noise; a bias, drift, gain or noise fault at its onset. A fault that
+never becomes observable before the run ends is ``"not_observable"``, not a miss.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from ftaic.diagnosis.fdi import SENSOR_NAMES
+from ftaic.diagnosis.isolation import WHOLE_SENSOR
+from ftaic.scenario import Scenario
+from ftaic.sim.result import SimulationResult
+
+
+@dataclass(frozen=True)
+class FaultDiagnosis:
+    sensor: str
+    kind: str
+    channels: list[int]
+    onset: float
+    observable_time: float | None
+    detected_time: float | None
+    delay_from_onset: float | None
+    delay_from_observable: float | None
+    isolated_sensor: str | None
+    isolated_channel: int | None
+    isolated_time: float | None
+    isolation_correct: bool | None
+    status: str  # "detected" | "missed" | "not_observable"
+
+
+def events_of(result: SimulationResult) -> list[tuple[int, int, int]]:
+    ev = result.extra.get("events")
+    return list(ev) if ev is not None else []
+
+
+def detections(result: SimulationResult) -> list[dict]:
+    """The isolation events as SPEC §11's ``{time, sensor, channel}`` (channel None: sensor)."""
+    dt = float(result.t[1] - result.t[0])
+    return [
+        {"time": k * dt, "sensor": SENSOR_NAMES[s], "channel": None if c == WHOLE_SENSOR else c}
+        for k, s, c in events_of(result)
+    ]
+
+
+def first_fault_step(s: Scenario) -> int | None:
+    return min((s.step_of(f.t_start) for f in s.faults), default=None)
+
+
+def false_alarms(result: SimulationResult, scenario: Scenario) -> tuple[int, int]:
+    """(alarm steps, steps) over the healthy part of the run (before the first fault)."""
+    alarm = result.extra.get("alarm")
+    if alarm is None:
+        return 0, 0
+    k_f = first_fault_step(scenario)
+    healthy = alarm[: k_f if k_f is not None else len(alarm)]
+    return int(healthy.sum()), int(healthy.size)
+
+
+def observable_step(result: SimulationResult, scenario: Scenario, i: int) -> int | None:
+    f = scenario.faults[i]
+    k0 = scenario.step_of(f.t_start)
+    if f.kind != "freeze":
+        return k0
+    channels = f.channels if f.channels is not None else list(range(result.n))
+    if f.sensor == "encoder":
+        truth, reading, sigma = result.q, result.y_q, scenario.sensors.encoder.sigma
+    elif f.sensor == "velocity":
+        truth, reading, sigma = result.dq, result.y_dq, scenario.sensors.velocity.sigma
+    else:
+        return k0  # the camera's truth is not recorded: its freeze counts from onset
+    frozen = reading[k0, channels]
+    gap = np.abs(truth[k0:, channels] - frozen).max(axis=1)
+    idx = np.flatnonzero(gap > 3 * max(sigma, 1e-12))
+    return None if idx.size == 0 else k0 + int(idx[0])
+
+
+def diagnose_faults(result: SimulationResult, scenario: Scenario) -> list[FaultDiagnosis]:
+    dt = float(result.t[1] - result.t[0])
+    alarm = result.extra.get("alarm")
+    events = events_of(result)
+    out = []
+    for i, f in enumerate(scenario.faults):
+        k0 = scenario.step_of(f.t_start)
+        k_obs = observable_step(result, scenario, i)
+        k_det = None
+        if alarm is not None:
+            idx = np.flatnonzero(alarm[k0:])
+            k_det = k0 + int(idx[0]) if idx.size else None
+        iso = next(((k, s, c) for k, s, c in events if k >= k0), None)
+        channels = (
+            f.channels
+            if f.channels is not None
+            else list(range(2 if f.sensor == "camera" else result.n))
+        )
+        correct = None
+        if iso is not None:
+            _, s_code, ch = iso
+            width = 2 if f.sensor == "camera" else result.n
+            same_sensor = SENSOR_NAMES[s_code] == f.sensor
+            if ch == WHOLE_SENSOR:
+                correct = same_sensor and len(channels) == width
+            else:
+                correct = same_sensor and ch in channels
+            if f.sensor == "camera" and same_sensor:
+                correct = True  # the camera is isolated as a whole or by its dominant axis
+        status = (
+            "detected" if k_det is not None else ("not_observable" if k_obs is None else "missed")
+        )
+        out.append(
+            FaultDiagnosis(
+                sensor=f.sensor,
+                kind=f.kind,
+                channels=list(channels),
+                onset=k0 * dt,
+                observable_time=None if k_obs is None else k_obs * dt,
+                detected_time=None if k_det is None else k_det * dt,
+                delay_from_onset=None if k_det is None else (k_det - k0) * dt,
+                delay_from_observable=None
+                if (k_det is None or k_obs is None)
+                else (k_det - k_obs) * dt,
+                isolated_sensor=None if iso is None else SENSOR_NAMES[iso[1]],
+                isolated_channel=None if iso is None or iso[2] == WHOLE_SENSOR else iso[2],
+                isolated_time=None if iso is None else iso[0] * dt,
+                isolation_correct=correct,
+                status=status,
+            )
+        )
+    return out
+
+
+def fdi_summary(result: SimulationResult, scenario: Scenario) -> dict:
+    n_fa, n_steps = false_alarms(result, scenario)
+    return {
+        "detections": detections(result),
+        "false_alarms": n_fa,
+        "false_alarm_rate_per_step": (n_fa / n_steps) if n_steps else None,
+        "fault_diagnosis": [asdict(d) for d in diagnose_faults(result, scenario)],
+    }

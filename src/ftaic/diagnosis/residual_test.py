@@ -1,0 +1,93 @@
+"""One probabilistically robust residual test: distance, threshold and decision apart."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ftaic.diagnosis.mahalanobis import forward_substitution_matrix, mahalanobis_sq
+from ftaic.diagnosis.moments import ResidualMoments, sub_cholesky
+from ftaic.diagnosis.threshold import squared_distance_threshold
+from ftaic.linalg import dot, matvec
+from ftaic.robots.base import Array
+
+
+@dataclass(frozen=True)
+class TestOutcome:
+    """Per trial: d_M² (NaN when no channel is present), the number of channels tested n_r,
+    the threshold on d_M², the normalised statistic (d²/(n_r/α), or d/(n_r/α) for the
+    paper-literal form; an alarm is above ``level``), the alarm, and per-channel z-scores."""
+
+    d2: Array
+    n_r: Array
+    threshold: Array
+    normalized: Array
+    alarm: Array
+    z: Array
+
+
+@dataclass
+class ResidualTest:
+    """Alarm when the residual leaves the healthy ellipsoid: d_M² > n_r/α (Eq. 22).
+
+    ``channels`` are the indices of this test's residual in the stacked residual
+    [ε_yq, ε_yq̇, ε_yv]; ``level`` ≥ 1 raises the threshold for run-level control.
+    """
+
+    name: str
+    moments: ResidualMoments
+    channels: tuple[int, ...]
+    alpha: float
+    form: str = "squared"
+    level: float = 1.0
+    _chol: Array = field(init=False, repr=False)
+    _whiten: Array = field(init=False, repr=False)
+    _sd: Array = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self._chol = self.moments.cholesky_full()
+        # L⁻¹ per step, once: then d_M² = ‖L⁻¹(r − r̄)‖² is one product per step
+        d = self._chol.shape[-1]
+        eye = np.broadcast_to(np.eye(d), self._chol.shape)
+        self._whiten = forward_substitution_matrix(self._chol, eye)
+        self._sd = np.sqrt(np.diagonal(self.moments.cov, axis1=-2, axis2=-1))
+
+    def evaluate(self, k: int, residual: Array, excluded: Array | None = None) -> TestOutcome:
+        """Test step k's residuals, (B, D) stacked; ``excluded`` (B, D) drops channels."""
+        r = residual[:, list(self.channels)]
+        present = np.isfinite(r)
+        if excluded is not None:
+            present &= ~excluded[:, list(self.channels)]
+        mean, cov = self.moments.at(k)
+        B, d = r.shape
+        d2 = np.full(B, np.nan)
+        full = present.all(axis=1)
+        i = 0 if self.moments.kind == "static" else k
+        chol_ok = bool(np.isfinite(self._chol[i, 0, 0]))
+        if chol_ok and full.all():
+            z = matvec(self._whiten[i], r - mean)
+            d2 = dot(z, z)
+        elif chol_ok and full.any():
+            z = matvec(self._whiten[i], r[full] - mean)
+            d2[full] = dot(z, z)
+        partial = ~full & present.any(axis=1)
+        if partial.any() or (full.any() and not chol_ok):
+            rows = np.flatnonzero(partial | (full & (not chol_ok)))
+            patterns = {tuple(present[i]) for i in rows}
+            for pat in patterns:
+                idx = np.flatnonzero(np.asarray(pat))
+                sel = rows[np.all(present[rows] == np.asarray(pat), axis=1)]
+                d2[sel] = mahalanobis_sq(r[np.ix_(sel, idx)], mean[idx], sub_cholesky(cov, idx))
+        n_r = present.sum(axis=1)
+        threshold = self.level * squared_distance_threshold(
+            np.maximum(n_r, 1), self.alpha, self.form
+        )
+        with np.errstate(invalid="ignore"):
+            if self.form == "paper_literal":
+                normalized = np.sqrt(d2) / (np.maximum(n_r, 1) / self.alpha)
+            else:
+                normalized = d2 / (np.maximum(n_r, 1) / self.alpha)
+            alarm = np.nan_to_num(normalized, nan=0.0) > self.level
+            zs = np.where(present, (r - mean) / self._sd[i], 0.0)
+        return TestOutcome(d2, n_r, threshold, normalized, alarm, np.nan_to_num(zs))
