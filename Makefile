@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml constraints.txt
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/ftaic simulate scenarios/paper_healthy.toml --out results/demo --plot
+	$(BIN)/ftaic reproduce --out results/reproduce
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks

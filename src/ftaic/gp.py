@@ -173,7 +173,10 @@ class GPCameraModel:
         reg = GaussianProcessRegressor(
             kernel=kernel, normalize_y=True, n_restarts_optimizer=restarts, random_state=seed
         )
-        reg.fit(x, y)
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(1):  # N ≤ a few thousand: threads only contend on 2 cores
+            reg.fit(x, y)
         return cls.from_sklearn(reg)
 
     @classmethod

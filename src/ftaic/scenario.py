@@ -160,14 +160,14 @@ class Disturbance(_Section):
 
 
 class ProprioceptiveEstimator(_Section):
-    """F_p (Eq. 19): encoders + velocity sensors + prior, its own precisions (SPEC §9)."""
+    """F_p (Eq. 25): encoders + velocity sensors + prior, its own precisions (SPEC §9)."""
 
     encoder: NonNegFloat = 0.02
     velocity: NonNegFloat = 1.0
 
 
 class VisualEstimator(_Section):
-    """F_v (Eq. 20): camera + prior, its own precision."""
+    """F_v (Eq. 26): camera + prior, its own precision."""
 
     camera: NonNegFloat = 0.5
 

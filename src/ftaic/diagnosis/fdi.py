@@ -1,10 +1,10 @@
 """Fault detection, isolation and recovery in the closed loop (paper §IV, SPEC §8–9, §13).
 
 Per step: the controlling estimator's innovation is tested (C); the isolation estimators
-F_p (encoders + velocity sensors + prior, Eq. 19) and F_v (camera + prior, Eq. 20) take
+F_p (encoders + velocity sensors + prior, Eq. 25) and F_v (camera + prior, Eq. 26) take
 their own innovations, test them (P, V) and update their beliefs; the decision table of
 :mod:`ftaic.diagnosis.isolation` names the faulty channel; recovery zeroes its precision
-(Eq. 21) before the controller's belief update of the same step.
+(Eq. 27) before the controller's belief update of the same step.
 """
 
 from __future__ import annotations
@@ -267,7 +267,7 @@ class FDISystem:
 def apply_recovery(
     precision: SensoryPrecision, sensor: Array, channel: Array, mode: str
 ) -> SensoryPrecision:
-    """Eq. (21), P_fs = 0: zero the isolated channel (``"channel"``) or the whole sensor
+    """Eq. (27), P_fs = 0: zero the isolated channel (``"channel"``) or the whole sensor
     (``"sensor"``, the paper's literal P_yq = 0) in the controlling estimator, per trial."""
     if mode == "none":
         return precision

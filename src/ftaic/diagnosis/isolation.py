@@ -1,7 +1,7 @@
 """Fault isolation from the three residual tests (paper §IV-D, SPEC §9).
 
-The controlling estimator fuses every sensor; F_p (Eq. 19) uses only the proprioceptive
-sensors and F_v (Eq. 20) only the camera, so a fault of one group cannot reach the other
+The controlling estimator fuses every sensor; F_p (Eq. 25) uses only the proprioceptive
+sensors and F_v (Eq. 26) only the camera, so a fault of one group cannot reach the other
 group's estimator. The decision at one step, per trial (see docs/fdi.md for the case table):
 
 ======  ======  ======  ==============================================================
@@ -12,9 +12,10 @@ group's estimator. The decision at one step, per trial (see docs/fdi.md for the 
  any     no      yes     camera: the F_v channel with the largest |z| if it dominates,
                          else the whole camera
  any     yes     yes     the test with the larger normalised statistic decides as above
- yes     no      no      camera *by exclusion*, once C has alarmed alone for
-                         ``exclusion_steps`` consecutive steps (a camera bias moves F_v's
-                         belief with it, so F_v cannot see it; only the fusion can)
+ yes     no      no      camera *by exclusion*, when F_p and F_v stay silent for
+                         ``exclusion_steps`` steps after C's alarm (a camera bias moves
+                         F_v's belief with it, so F_v cannot see it; only the fusion can,
+                         and F_p gets that long to confirm a proprioceptive fault instead)
  no      no      no      healthy
 ======  ======  ======  ==============================================================
 """
@@ -80,9 +81,12 @@ def isolate(
     if vis.any():
         sensor[vis] = 2
         channel[vis] = dominant_channel(z_v[vis], settings.dominance)
-    alone = alarm_c & ~alarm_p & ~alarm_v
-    count = np.where(alone, exclusion_count + 1, 0)
-    excl = alone & (count >= settings.exclusion_steps)
+    # exclusion_count: steps since C alarmed with F_p and F_v silent (0: nothing pending)
+    silent = ~alarm_p & ~alarm_v
+    pending = exclusion_count > 0
+    count = np.where(silent & (pending | alarm_c), exclusion_count + 1, 0)
+    excl = count > settings.exclusion_steps
+    count = np.where(excl, 0, count)
     if excl.any():
         sensor[excl] = 2
         channel[excl] = dominant_channel(z_c_camera[excl], settings.dominance)

@@ -1,6 +1,6 @@
 r"""Detection thresholds (paper §IV-C, SPEC §8).
 
-The multivariate Chebyshev inequality (Chen 2007) bounds the squared distance:
+The multivariate Chebyshev inequality, Eq. (24) (Chen 2007), bounds the squared distance:
 
 .. math:: \Pr\big[d_M^2(r) \ge t\big] \le \frac{n_r}{t}
           \quad\Rightarrow\quad \Pr\big[d_M^2 > n_r/\alpha\big] \le \alpha

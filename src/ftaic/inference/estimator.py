@@ -1,6 +1,6 @@
 r"""The u-AIC's state estimation, Eq. (12) and (15), as a component of its own.
 
-The controlling u-AIC and the isolation estimators F_p (Eq. 19) and F_v (Eq. 20) all run
+The controlling u-AIC and the isolation estimators F_p (Eq. 25) and F_v (Eq. 26) all run
 this same belief update; they differ only in their precisions (a sensor an estimator does
 not use has precision 0 there).
 

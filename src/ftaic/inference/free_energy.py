@@ -3,7 +3,7 @@ r"""Prediction errors, free energies and their gradients, one function per equat
 Precisions are diagonal and given as vectors of relative weights. A missing reading (NaN) has
 its prediction error set to 0, which drops that channel's term from F and from every gradient
 for the step; channels with zero precision are left out of the log-determinant (a zeroed
-channel is removed from the generative model, Eq. 21).
+channel is removed from the generative model, Eq. 27).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Sensory precisions: relative weights P_yq, P_yq̇, P_yv, diagonal, per channel.
 
 They are part of a controller's run state (not its settings) so that recovery can zero a
-faulty channel between steps (paper §IV-E, Eq. 21: P_fs = 0).
+faulty channel between steps (paper §IV-E, Eq. 27: P_fs = 0).
 """
 
 from __future__ import annotations
