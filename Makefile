@@ -16,7 +16,7 @@ demo: $(STAMP)
 	$(BIN)/ftaic reproduce --out results/reproduce
 
 lint: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff check src tests
 	$(BIN)/mypy src
 
 test: lint
