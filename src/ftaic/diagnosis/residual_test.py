@@ -80,9 +80,10 @@ class ResidualTest:
                 sel = rows[np.all(present[rows] == np.asarray(pat), axis=1)]
                 d2[sel] = mahalanobis_sq(r[np.ix_(sel, idx)], mean[idx], sub_cholesky(cov, idx))
         n_r = present.sum(axis=1)
-        threshold = self.level * squared_distance_threshold(
-            np.maximum(n_r, 1), self.alpha, self.form
-        )
+        # the level multiplies the normalised statistic: d²/(n_r/α) > level (squared form),
+        # d/(n_r/α) > level (literal form, i.e. d² > (level·n_r/α)²)
+        bound = squared_distance_threshold(np.maximum(n_r, 1), self.alpha, self.form)
+        threshold = bound * (self.level**2 if self.form == "paper_literal" else self.level)
         with np.errstate(invalid="ignore"):
             if self.form == "paper_literal":
                 normalized = np.sqrt(d2) / (np.maximum(n_r, 1) / self.alpha)

@@ -1,0 +1,143 @@
+"""`ftaic calibrate` and `ftaic simulate` with the FDI on; the earlier work's static test."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from ftaic.scenario import load_scenario
+from ftaic.sim.build import build_run
+from ftaic.sim.closed_loop import run_batch
+
+from .conftest import SCENARIOS
+
+
+def _small_fault_scenario(tmp_path, duration=8.6):
+    """The paper's encoder freeze, cut to 8.6 s, exact camera model (no GP fit), FDI on."""
+    s = load_scenario(SCENARIOS / "paper_encoder_fault.toml")
+    data = s.model_dump()
+    data["simulation"]["duration"] = duration
+    data["sensors"]["camera"]["model"] = "exact"
+    # few calibration runs keep the test fast; the run-level level from 10 runs of moments
+    # estimated on 30 would be loose, so this test uses the plain Chebyshev threshold
+    data["fdi"].update({"calibration_runs": 30, "threshold_runs": 10, "run_level": "none"})
+    path = tmp_path / "small.toml"
+    path.write_text(s.updated(data).to_toml())
+    return path
+
+
+def _run(args, tmp_path):
+    env = dict(os.environ, FTAIC_CACHE_DIR=str(tmp_path / "cache"))
+    return subprocess.run(
+        [sys.executable, "-m", "ftaic", *args], capture_output=True, text=True, env=env, timeout=600
+    )
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("fdi_cli")
+    scenario = _small_fault_scenario(tmp)
+    cal = tmp / "cal.npz"
+    res = _run(
+        [
+            "calibrate",
+            str(scenario),
+            "--runs",
+            "30",
+            "--threshold-runs",
+            "10",
+            "--out",
+            str(cal),
+            "--workers",
+            "1",
+        ],
+        tmp,
+    )
+    return tmp, scenario, cal, res
+
+
+def test_calibrate_writes_file_and_cache(calibrated):
+    tmp, _, cal, res = calibrated
+    assert res.returncode == 0, res.stderr
+    assert cal.stat().st_size > 0
+    assert "healthy runs" in res.stdout
+    assert list((tmp / "cache" / "calibration").glob("*.npz"))  # reused by later commands
+
+
+def test_simulate_with_fdi_writes_detections_and_fdi_columns(calibrated):
+    tmp, scenario, _, _ = calibrated
+    out = tmp / "sim"
+    res = _run(["simulate", str(scenario), "--out", str(out)], tmp)
+    assert res.returncode == 0, res.stderr
+    assert "calibrating" not in res.stderr  # the cached calibration was reused
+    frame = pd.read_csv(out / "trajectory.csv", keep_default_na=False)
+    base = [
+        "t",
+        "q1",
+        "q2",
+        "dq1",
+        "dq2",
+        "mu_q1",
+        "mu_q2",
+        "mu_dq1",
+        "mu_dq2",
+        "u1",
+        "u2",
+        "goal1",
+        "goal2",
+        "F",
+    ]
+    assert list(frame.columns[: len(base) + 6]) == base + [
+        "d2",
+        "d2_threshold",
+        "alarm",
+        "isolated",
+        "d2_p",
+        "d2_v",
+    ]
+    summary = json.loads((out / "summary.json").read_text())
+    det = summary["detections"]
+    assert det and det[0]["sensor"] == "encoder" and det[0]["channel"] == 0
+    assert 8.0 <= det[0]["time"] <= 8.1
+    assert (frame["isolated"] == "encoder:0").sum() == 1
+    fd = summary["fault_diagnosis"][0]
+    assert fd["status"] == "detected" and fd["isolation_correct"] is True
+    assert summary["false_alarms"] == int(frame.loc[frame["t"] < 8.0, "alarm"].sum())
+
+
+def test_calibrate_rejects_bad_options(tmp_path):
+    scenario = _small_fault_scenario(tmp_path)
+    res = _run(
+        ["calibrate", str(scenario), "--runs", "3", "--out", str(tmp_path / "c.npz")], tmp_path
+    )
+    assert res.returncode == 2
+    assert res.stderr.strip().startswith("error: --runs: got 3")
+    assert "Traceback" not in res.stderr
+
+
+def test_static_spe_baseline_alarms_when_quadratic_spe_exceeds_psi():
+    """The earlier work's detector: ε_sᵀε_s > ψ_s per sensor, no calibration needed."""
+    s = load_scenario(SCENARIOS / "aic_goal_changes.toml")
+    data = s.model_dump()
+    data["simulation"]["duration"] = 6.0
+    data["targets"] = data["targets"][:2]
+    data["sensors"]["camera"]["model"] = "exact"
+    psi = 1e-3
+    data["fdi"] = {
+        "enabled": True,
+        "method": "static_spe",
+        "recovery": "none",
+        "static_thresholds": {"encoder": 1e9, "velocity": 1e9, "camera": psi},
+    }
+    s = s.updated(data)
+    r = run_batch(build_run(s), [1]).trial(0)
+    spe_v = np.nansum(r.residual[:, 4:] ** 2, axis=1)
+    np.testing.assert_array_equal(r.extra["alarm"], spe_v > psi)
+    k_change = s.step_of(5.0)
+    assert r.extra["alarm"][k_change : k_change + 500].any()  # fires at the goal change
