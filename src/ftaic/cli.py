@@ -108,6 +108,10 @@ def simulate(
     every: Annotated[
         int, typer.Option("--every", callback=_check_every, help="Write every K-th step (>= 1).")
     ] = 1,
+    reference: Annotated[
+        bool,
+        typer.Option("--reference", help="Run the NumPy reference path, not the compiled one."),
+    ] = False,
 ) -> None:
     """Run one scenario; write trajectory.csv, summary.json, scenario.toml (and response.png)."""
     from ftaic.scenario import load_scenario
@@ -120,13 +124,16 @@ def simulate(
     from ftaic.sim.closed_loop import simulate as run
 
     _check_out(out)
-    calibration = _calibration_if_needed(s, str(scenario))
+    calibration = _calibration_if_needed(s, str(scenario), reference)
     with warnings.catch_warnings(), _progress(f"simulate {s.name}") as bar:
         warnings.showwarning = functools.partial(_show_warning, source=str(scenario))
         task = bar.add_task("run", total=s.n_steps)
         try:  # the build checks the gradient step's stability (SPEC §5)
             result = run(
-                s, progress=lambda k, total: bar.update(task, completed=k), calibration=calibration
+                s,
+                progress=lambda k, total: bar.update(task, completed=k),
+                calibration=calibration,
+                reference=reference,
             )
         except ConfigError as exc:
             raise ConfigError(_name_source(str(exc), str(scenario))) from None
@@ -155,7 +162,7 @@ def simulate(
     )
 
 
-def _calibration_if_needed(s, source: str):
+def _calibration_if_needed(s, source: str, reference: bool = False):
     """With the FDI on: the scenario's calibration file, the cache, or one computed now."""
     if not (s.fdi.enabled and s.fdi.method == "chebyshev"):
         return None
@@ -167,6 +174,7 @@ def _calibration_if_needed(s, source: str):
             s,
             progress=lambda done, total: bar.update(task, completed=done),
             announce=lambda text: typer.echo(text, err=True),
+            reference=reference,
         )
 
 
@@ -180,8 +188,12 @@ def calibrate(
         typer.Option("--threshold-runs", help="Further healthy runs for the run-level level."),
     ] = None,
     workers: Annotated[
-        int | None, typer.Option("--workers", help="Processes (default: up to 2 cores).")
+        int | None, typer.Option("--workers", help="Threads or processes (default: 2 cores).")
     ] = None,
+    reference: Annotated[
+        bool,
+        typer.Option("--reference", help="Run the NumPy reference path, not the compiled one."),
+    ] = False,
 ) -> None:
     """Healthy residual moments and run-level statistics of the detector (SPEC §8)."""
     from ftaic.scenario import load_scenario
@@ -209,7 +221,10 @@ def calibrate(
     with _progress(f"calibrate {s.name}") as bar:
         task = bar.add_task("calibrate", total=total)
         cal, meta = run_calibration(
-            s, progress=lambda done, _t: bar.update(task, completed=done), workers=workers
+            s,
+            progress=lambda done, _t: bar.update(task, completed=done),
+            workers=workers,
+            reference=reference,
         )
     try:
         save_calibration(cal, meta, out)
@@ -233,6 +248,10 @@ def reproduce(
         int, typer.Option("--healthy-runs", help="Healthy runs for the false-alarm rates.")
     ] = 200,
     workers: Annotated[int, typer.Option("--workers", help="Worker processes.")] = 2,
+    reference: Annotated[
+        bool,
+        typer.Option("--reference", help="Run the NumPy reference path, not the compiled one."),
+    ] = False,
 ) -> None:
     """Every experiment of the paper's Section V: Table I, figures and report.md."""
     if seeds < 1 or healthy_runs < 2 or workers < 1:
@@ -256,11 +275,65 @@ def reproduce(
                 tasks[stage] = bar.add_task(stage, total=total)
             bar.update(tasks[stage], completed=done, description=stage)
 
-        results = run(out, scenarios, fault_seeds, healthy_seeds, workers, progress)
+        results = run(out, scenarios, fault_seeds, healthy_seeds, workers, progress, reference)
     typer.echo(
         f"wrote {out}/table1.csv, table1.md, report.md, results.json and 5 figures "
         f"({results['wall_time_s']:.0f} s)"
     )
+
+
+@app.command()
+def bench(
+    json_out: Annotated[
+        Path | None, typer.Option("--json", help="Also write the figures to this JSON file.")
+    ] = None,
+    scenario: Annotated[
+        Path, typer.Option("--scenario", help="The run to time (u-AIC + F_p + F_v + GP + FDI).")
+    ] = Path("scenarios/paper_encoder_fault.toml"),
+    quick: Annotated[bool, typer.Option("--quick", help="Batches up to 100 runs only.")] = False,
+) -> None:
+    """Reference vs compiled path, batches, compile times, step API, memory (side by side)."""
+    from ftaic.scenario import load_scenario
+
+    load_scenario(scenario)  # a bad file fails fast, with its one-line message
+    from rich.console import Console
+    from rich.table import Table
+
+    from ftaic.bench import bench as run
+    from ftaic.bench import write_json
+
+    err = Console(stderr=True)
+    r = run(
+        str(scenario),
+        (1, 10, 100) if quick else (1, 10, 100, 1000),
+        progress=lambda text: err.print(f"[dim]{text} ...[/dim]"),
+    )
+    table = Table(
+        title=f"ftaic bench: {r['scenario']}, {r['steps']} steps, "
+        f"{r['machine']['cpu']} ({r['machine']['cores']} cores)"
+    )
+    table.add_column("measure")
+    table.add_column("value", justify="right")
+    table.add_row(
+        "reference path, one run",
+        f"{r['reference_run_s']:.2f} s ({r['reference_us_per_step']:.0f} µs/step)",
+    )
+    table.add_row(
+        "fast path, one run (1 core)",
+        f"{r['fast_run_s'] * 1e3:.0f} ms ({r['fast_us_per_step']:.1f} µs/step)",
+    )
+    table.add_row("speed-up", f"{r['speedup']:.0f}×")
+    table.add_row("faster than real time", f"{r['real_time_factor_fast']:.0f}×")
+    for row in r["batches"]:
+        table.add_row(f"batch of {row['B']} (all cores)", f"{row['runs_per_s']:.1f} runs/s")
+    table.add_row("runs per minute, all cores", f"{r['runs_per_min_all_cores']:.0f}")
+    table.add_row("compile, cold cache", f"{r['compile_cold_s']:.1f} s")
+    table.add_row("compile, warm cache", f"{r['compile_warm_s']:.2f} s")
+    table.add_row("step API, per call", f"{r['step_api_us']:.1f} µs")
+    table.add_row("peak memory", f"{r['peak_rss_mb']:.0f} MB")
+    Console().print(table)
+    if json_out is not None:
+        write_json(r, json_out)
 
 
 def _one_line(text: str) -> str:

@@ -82,12 +82,12 @@ def _chunks(seeds: Sequence, size: int) -> list[Sequence]:
 
 
 def _moment_chunk(args) -> dict[str, MomentAccumulator]:
-    scenario, seeds = args
+    scenario, seeds, reference, threads = args
     from ftaic.sim.build import build_run
-    from ftaic.sim.closed_loop import run_batch
+    from ftaic.sim.closed_loop import run
 
     setup = build_run(scenario, free_energy=False)
-    r = run_batch(setup, seeds, fdi_mode="monitor", record=())
+    r = run(setup, seeds, fdi_mode="monitor", record=(), reference=reference, workers=threads)
     assert setup.fdi is not None
     acc: dict[str, MomentAccumulator] = {}
     for test, key in (
@@ -103,12 +103,12 @@ def _moment_chunk(args) -> dict[str, MomentAccumulator]:
 
 
 def _threshold_chunk(args) -> dict[str, np.ndarray]:
-    scenario, seeds, moments = args
+    scenario, seeds, moments, reference, threads = args
     from ftaic.sim.build import build_run
-    from ftaic.sim.closed_loop import run_batch
+    from ftaic.sim.closed_loop import run
 
     setup = build_run(scenario, free_energy=False).with_calibration(Calibration(moments))
-    r = run_batch(setup, seeds, fdi_mode="test", record=())
+    r = run(setup, seeds, fdi_mode="test", record=(), reference=reference, workers=threads)
     alpha = scenario.fdi.alpha
     out: dict[str, np.ndarray] = {}
     for test in moments:
@@ -158,8 +158,12 @@ def calibrate(
     threshold_runs: int | None = None,
     progress: Progress | None = None,
     workers: int | None = None,
+    reference: bool = False,
 ) -> tuple[Calibration, dict]:
-    """Healthy moments and run-level statistics for ``scenario``'s detector."""
+    """Healthy moments and run-level statistics for ``scenario``'s detector.
+
+    The fast path runs each chunk of trials on ``workers`` threads in this process; the
+    reference path runs chunks in ``workers`` processes."""
     healthy = healthy_scenario(scenario)
     f = healthy.fdi
     runs = f.calibration_runs if runs is None else runs
@@ -170,10 +174,11 @@ def calibrate(
     total = runs + threshold_runs
     seeds_m = calibration_seeds(MOMENTS_KEY, runs)
     chunks = _chunks(seeds_m, BATCH)
+    procs, threads = (workers, 1) if reference else (1, workers)
     parts, done = _map(
         _moment_chunk,
-        [(healthy, c) for c in chunks],
-        workers,
+        [(healthy, c, reference, threads) for c in chunks],
+        procs,
         progress,
         0,
         total,
@@ -187,8 +192,8 @@ def calibrate(
         chunks = _chunks(seeds_t, BATCH)
         outs, done = _map(
             _threshold_chunk,
-            [(healthy, c, moments) for c in chunks],
-            workers,
+            [(healthy, c, moments, reference, threads) for c in chunks],
+            procs,
             progress,
             done,
             total,
@@ -266,6 +271,7 @@ def calibration_for(
     scenario: Scenario,
     progress: Progress | None = None,
     announce: Callable[[str], None] | None = None,
+    reference: bool = False,
 ) -> Calibration:
     """The scenario's calibration: its file, else the disk cache, else computed and cached."""
     if scenario.fdi.calibration is not None:
@@ -287,6 +293,6 @@ def calibration_for(
             f"calibrating the detector on {scenario.fdi.calibration_runs} + "
             f"{scenario.fdi.threshold_runs} healthy runs (cached in {path.parent})"
         )
-    cal, meta = calibrate(scenario, progress=progress)
+    cal, meta = calibrate(scenario, progress=progress, reference=reference)
     save_calibration(cal, meta, path)
     return cal

@@ -152,9 +152,12 @@ class FDISystem:
         reading: Reading,
         controller_residual: Array,
         u_applied: Array,
-        monitor_only: bool = False,
+        mode: str = "on",
     ) -> tuple[FDIState, FDIStep]:
-        """Steps 2–4 of SPEC §13 for the FDI; ``monitor_only`` skips tests (calibration)."""
+        """Steps 2–4 of SPEC §13 for the FDI. ``mode``: ``"on"`` tests and isolates;
+        ``"test"`` tests only (no isolation, so no channel is ever excluded: the healthy
+        statistic's own distribution); ``"monitor"`` only runs the estimators (calibration)."""
+        monitor_only = mode == "monitor"
         n = self.n
         innov_p = self.est_p.innovation(state.mu_p, reading, u_applied)
         mu_p = self.est_p.update(innov_p, reading, state.prec_p)
@@ -190,6 +193,8 @@ class FDISystem:
         z_c_cam = z_c[:, 2 * n :] if z_c.shape[1] > 2 * n else np.zeros((B, self.m))
         norm_p = outcomes["proprioceptive"].normalized if "proprioceptive" in outcomes else zero
         norm_v = outcomes["visual"].normalized if "visual" in outcomes else zero
+        if mode == "test":
+            return new_state, FDIStep(outcomes, alarm, none, none.copy(), residuals)
         sensor, channel, count = isolate(
             alarm_c,
             alarm_p,

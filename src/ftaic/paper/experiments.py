@@ -17,7 +17,7 @@ from ftaic.diagnosis.fdi import Calibration
 from ftaic.metrics import STEADY_WINDOW_S, belief_rmse
 from ftaic.scenario import Scenario
 from ftaic.sim.build import build_run
-from ftaic.sim.closed_loop import run_batch
+from ftaic.sim.closed_loop import run
 
 THIN = 5  # keep every 5th step of example traces (5 ms)
 
@@ -28,11 +28,12 @@ def fault_case(
     calibration: Calibration,
     recovery: str,
     window: tuple[float, float] = (7.8, 8.4),
+    reference: bool = False,
 ) -> dict[str, Any]:
     """One fault scenario over ``seeds`` with recovery ``"channel"``/``"sensor"``/``"none"``."""
     s = scenario.updated({"fdi": {"recovery": recovery}})
     setup = build_run(s, free_energy=False).with_calibration(calibration)
-    r = run_batch(setup, seeds, record=("q", "mu_q", "u", "y_q", "dq"))
+    r = run(setup, seeds, record=("q", "mu_q", "u", "y_q", "dq"), reference=reference, workers=1)
     dt = s.simulation.dt
     K = setup.n_steps
     k_f = s.step_of(s.faults[0].t_start)
@@ -80,6 +81,7 @@ def healthy_false_alarms(
     seeds: list[int],
     calibration: Calibration,
     alphas: tuple[float, ...] = (0.01, 0.05, 0.1),
+    reference: bool = False,
 ) -> dict[str, Any]:
     """Per-step and per-run false-alarm rates on healthy runs, for several α at once.
 
@@ -89,7 +91,7 @@ def healthy_false_alarms(
     """
     s = scenario.updated({"faults": []})
     setup = build_run(s, free_energy=False).with_calibration(calibration)
-    r = run_batch(setup, seeds, fdi_mode="test", record=())
+    r = run(setup, seeds, fdi_mode="test", record=(), reference=reference, workers=1)
     a0 = s.fdi.alpha
     stats = {
         t: r.extra[f"norm_{t}"] / a0
@@ -117,7 +119,7 @@ def healthy_false_alarms(
 
 
 def goal_change_spe(
-    scenario: Scenario, variant: str, seeds: list[int], paper_pid: dict
+    scenario: Scenario, variant: str, seeds: list[int], paper_pid: dict, reference: bool = False
 ) -> dict[str, Any]:
     """Noise-normalised SPE |ε_i|/σ_i under three via-point goal changes, no fault.
 
@@ -130,7 +132,7 @@ def goal_change_spe(
             changes["prediction"] = "dynamics"
         scenario = scenario.updated({"controller": changes})
     setup = build_run(scenario, free_energy=False)
-    r = run_batch(setup, seeds, record=("residual",))
+    r = run(setup, seeds, record=("residual",), reference=reference, workers=1)
     n = setup.robot.n
     sig = np.array(
         [scenario.sensors.encoder.sigma] * n
@@ -157,12 +159,14 @@ def goal_change_spe(
     }
 
 
-def aic_camera_bias_spe(scenario: Scenario, seeds: list[int]) -> dict[str, Any]:
+def aic_camera_bias_spe(
+    scenario: Scenario, seeds: list[int], reference: bool = False
+) -> dict[str, Any]:
     """The AIC's camera SPE ε_vᵀε_v under the camera bias (to set a static threshold ψ_v
     tight enough to catch it, as the earlier work would)."""
     s = scenario.updated({"controller": {"type": "aic"}, "fdi": {"enabled": False}})
     setup = build_run(s, free_energy=False)
-    r = run_batch(setup, seeds, record=("residual",))
+    r = run(setup, seeds, record=("residual",), reference=reference, workers=1)
     n = setup.robot.n
     k_f = s.step_of(s.faults[0].t_start)
     spe = np.nansum(r.residual[:, :, 2 * n :] ** 2, axis=-1)
@@ -171,14 +175,18 @@ def aic_camera_bias_spe(scenario: Scenario, seeds: list[int]) -> dict[str, Any]:
 
 
 def unobservable_freeze(
-    scenario: Scenario, seeds: list[int], calibration: Calibration, t_fault: float = 18.0
+    scenario: Scenario,
+    seeds: list[int],
+    calibration: Calibration,
+    t_fault: float = 18.0,
+    reference: bool = False,
 ) -> dict[str, Any]:
     """The encoder freeze injected while the arm is at rest: not observable, not missed."""
     data = scenario.model_dump()
     data["faults"][0]["t_start"] = t_fault
     s = scenario.updated(data)
     setup = build_run(s, free_energy=False).with_calibration(calibration)
-    r = run_batch(setup, seeds, record=("q", "y_q", "dq"))
+    r = run(setup, seeds, record=("q", "y_q", "dq"), reference=reference, workers=1)
     diags = [diagnose_faults(r.trial(b), s)[0] for b in range(len(seeds))]
     return {
         "t_fault": t_fault,

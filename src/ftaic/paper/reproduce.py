@@ -75,8 +75,11 @@ def reproduce(
     healthy_seeds: list[int] | None = None,
     workers: int = 2,
     progress: Progress | None = None,
+    reference: bool = False,
 ) -> dict[str, Any]:
-    """Run everything and write table1.csv/md, the figures, report.md and results.json."""
+    """Run everything and write table1.csv/md, the figures, report.md and results.json.
+
+    ``reference=True`` runs the NumPy reference path instead of the compiled one."""
     fault_seeds = FAULT_SEEDS if fault_seeds is None else fault_seeds
     healthy_seeds = HEALTHY_SEEDS if healthy_seeds is None else healthy_seeds
     out.mkdir(parents=True, exist_ok=True)
@@ -116,7 +119,9 @@ def reproduce(
     with ProcessPoolExecutor(
         max_workers=max(1, workers), mp_context=mp.get_context("fork")
     ) as pool:
-        futures = {pool.submit(job[0], *job[1:]): name for name, job in jobs.items()}
+        futures = {
+            pool.submit(job[0], *job[1:], reference=reference): name for name, job in jobs.items()
+        }
         pending = set(futures)
         note("experiments", 0, len(jobs))
         while pending:

@@ -35,17 +35,19 @@ class BatchNormalStream:
         return row
 
 
-def trial_generators(seeds: Sequence[int | np.random.SeedSequence], stream: int, streams: int = 3):
-    """One Generator per trial for stream ``stream`` of ``streams`` spawned from each seed."""
+def child_seed(seed: int | np.random.SeedSequence, stream: int) -> np.random.SeedSequence:
+    """Child ``stream`` of a trial's seed, derived without ``ss.spawn()``: spawn() mutates
+    the caller's SeedSequence, so a reused (or twice-consulted) seed would give new noise."""
+    ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    return np.random.SeedSequence(
+        ss.entropy, spawn_key=(*ss.spawn_key, stream), pool_size=ss.pool_size
+    )
+
+
+def trial_generators(
+    seeds: Sequence[int | np.random.SeedSequence], stream: int, streams: int = 3
+) -> list[np.random.Generator]:
+    """One Generator per trial for stream ``stream`` of ``streams`` of each trial's seed."""
     if not 0 <= stream < streams:
         raise ValueError(f"stream {stream} out of range for {streams} streams")
-    out = []
-    for seed in seeds:
-        ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-        # child ``stream`` of ss, derived without ss.spawn(): spawn() mutates the caller's
-        # SeedSequence, so a reused (or twice-consulted) seed would give different noise
-        child = np.random.SeedSequence(
-            ss.entropy, spawn_key=(*ss.spawn_key, stream), pool_size=ss.pool_size
-        )
-        out.append(np.random.default_rng(child))
-    return out
+    return [np.random.default_rng(child_seed(seed, stream)) for seed in seeds]

@@ -95,7 +95,7 @@ def run_batch(
         if fdi is not None:  # 3.–4. test, isolate, recover before the update
             assert fdi_state is not None
             fdi_state, out = fdi.step(
-                k, fdi_state, reading, innov.residual, u_applied_prev, fdi_mode == "monitor"
+                k, fdi_state, reading, innov.residual, u_applied_prev, fdi_mode
             )
             if fdi_mode == "monitor":
                 ch = fdi.channels
@@ -173,20 +173,44 @@ def _seed_id(seed: Seed) -> int:
     return int(seed)
 
 
+def run(
+    setup: RunSetup,
+    seeds: Sequence[Seed],
+    progress: Callable[[int, int], None] | None = None,
+    fdi_mode: str = "on",
+    record: Sequence[str] | None = None,
+    reference: bool = False,
+    workers: int | None = None,
+) -> SimulationResult:
+    """Run a batch on the compiled fast path (default) or on the NumPy reference.
+
+    The two give the same trajectories to ~1e-12 and the same alarms, isolations and
+    recoveries (``tests/test_fast_path.py``); the fast path runs ``workers`` threads.
+    """
+    if not reference:
+        from ftaic.fast.driver import run_batch_fast, supported
+
+        if supported(setup) is None:
+            return run_batch_fast(setup, seeds, progress, fdi_mode, record, workers)
+    return run_batch(setup, seeds, progress, fdi_mode, record)
+
+
 def simulate(
     scenario: Scenario,
     seed: int | None = None,
     progress: Callable[[int, int], None] | None = None,
     calibration=None,
+    reference: bool = False,
 ) -> SimulationResult:
     """Run one scenario once (its own seed, or ``seed``); returns a single-run result.
 
     With ``[fdi] enabled`` the detector needs ``calibration`` (see :mod:`ftaic.diagnosis.
-    calibration`, which computes and caches one when it is not given).
+    calibration`, which computes and caches one when it is not given). ``reference=True``
+    runs the readable NumPy path instead of the compiled one.
     """
-    setup = prepared_setup(scenario, calibration)
+    setup = prepared_setup(scenario, calibration, reference)
     seed = scenario.simulation.seed if seed is None else seed
-    return run_batch(setup, [seed], progress).trial(0)
+    return run(setup, [seed], progress, reference=reference, workers=1).trial(0)
 
 
 def simulate_batch(
@@ -194,21 +218,23 @@ def simulate_batch(
     seeds: Sequence[Seed],
     progress: Callable[[int, int], None] | None = None,
     calibration=None,
+    reference: bool = False,
 ) -> SimulationResult:
-    """Run one scenario for several seeds as one vectorised batch."""
-    return run_batch(prepared_setup(scenario, calibration), seeds, progress)
+    """Run one scenario for several seeds as one batch."""
+    setup = prepared_setup(scenario, calibration, reference)
+    return run(setup, seeds, progress, reference=reference)
 
 
-def prepared_setup(scenario: Scenario, calibration=None) -> RunSetup:
+def prepared_setup(scenario: Scenario, calibration=None, reference: bool = False) -> RunSetup:
     """Build the run; when the FDI is on, attach the given or the cached calibration."""
     setup = build_run(scenario)
     if setup.fdi is not None and setup.fdi.needs_calibration:
         if calibration is None:
             from ftaic.diagnosis.calibration import calibration_for
 
-            calibration = calibration_for(scenario)
+            calibration = calibration_for(scenario, reference=reference)
         setup = setup.with_calibration(calibration)
     return setup
 
 
-__all__ = ["TEST_NAMES", "prepared_setup", "run_batch", "simulate", "simulate_batch"]
+__all__ = ["TEST_NAMES", "prepared_setup", "run", "run_batch", "simulate", "simulate_batch"]

@@ -1,0 +1,145 @@
+"""``ftaic bench``: the reference and the compiled path side by side, in one run.
+
+Everything is measured on the machine it runs on, which the output names; ratios are
+measured side by side in the same process.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ftaic.scenario import load_scenario
+
+COMPILE_SNIPPET = (
+    "import time, sys; from ftaic.scenario import load_scenario; "
+    "from ftaic.sim.build import build_run; s = load_scenario(sys.argv[1]); "
+    "setup = build_run(s); from ftaic.fast.driver import warm_up; t = time.perf_counter(); "
+    "warm_up(setup); print(time.perf_counter() - t)"
+)
+
+
+def machine() -> dict[str, Any]:
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import numba
+    import sklearn
+
+    from ftaic import __version__
+
+    return {
+        "cpu": model,
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "scikit_learn": sklearn.__version__,
+        "ftaic": __version__,
+    }
+
+
+def _compile_time(scenario_path: str, cache: str) -> float:
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+    out = subprocess.run(
+        [sys.executable, "-c", COMPILE_SNIPPET, scenario_path],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def bench(
+    scenario_path: str, batches: tuple[int, ...] = (1, 10, 100, 1000), progress=None
+) -> dict[str, Any]:
+    from ftaic.control import UAIC as StepUAIC
+    from ftaic.diagnosis.calibration import calibration_for
+    from ftaic.fast.driver import run_batch_fast, warm_up
+    from ftaic.sim.build import build_run
+    from ftaic.sim.closed_loop import run_batch
+
+    def say(text: str) -> None:
+        if progress:
+            progress(text)
+
+    s = load_scenario(scenario_path)
+    say("calibration (cached after the first time)")
+    cal = calibration_for(s)
+    setup = build_run(s).with_calibration(cal)
+    K = setup.n_steps
+    with tempfile.TemporaryDirectory() as cache:
+        say("compile, cold numba cache")
+        cold = _compile_time(scenario_path, cache)
+        say("compile, warm numba cache")
+        warm = _compile_time(scenario_path, cache)
+    warm_up(setup)
+    say("reference path, one 20 s run")
+    t = time.perf_counter()
+    run_batch(setup, [1])
+    ref = time.perf_counter() - t
+    say("fast path, one 20 s run (best of 3)")
+    fast_times = []
+    for _ in range(3):
+        t = time.perf_counter()
+        run_batch_fast(setup, [1], workers=1)
+        fast_times.append(time.perf_counter() - t)
+    fast = min(fast_times)
+    cores = os.cpu_count() or 1
+    rows = []
+    for B in batches:
+        say(f"batch of {B} runs on {cores} cores")
+        t = time.perf_counter()
+        for start in range(0, B, 100):  # 100 at a time keeps the FDI records small
+            seeds = list(range(start, min(start + 100, B)))
+            run_batch_fast(setup, seeds, workers=cores, record=())
+        wall = time.perf_counter() - t
+        rows.append({"B": B, "wall_s": wall, "runs_per_s": B / wall})
+    say("step API")
+    ctrl = StepUAIC.from_scenario(s)
+    y = np.concatenate([s.robot.q0, s.robot.dq0, [0.5, -1.9]])
+    goal = np.asarray(s.targets[0].q)
+    for _ in range(200):
+        ctrl.step(y, goal)
+    t = time.perf_counter()
+    calls = 5000
+    for _ in range(calls):
+        ctrl.step(y, goal)
+    step_us = (time.perf_counter() - t) / calls * 1e6
+    return {
+        "scenario": s.name,
+        "steps": K,
+        "reference_run_s": ref,
+        "reference_us_per_step": ref / K * 1e6,
+        "fast_run_s": fast,
+        "fast_us_per_step": fast / K * 1e6,
+        "speedup": ref / fast,
+        "real_time_factor_fast": (K * s.simulation.dt) / fast,
+        "batches": rows,
+        "runs_per_min_all_cores": 60 * rows[-1]["runs_per_s"] if rows else None,
+        "compile_cold_s": cold,
+        "compile_warm_s": warm,
+        "step_api_us": step_us,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "machine": machine(),
+    }
+
+
+def write_json(result: dict[str, Any], path: Path) -> None:
+    path.write_text(json.dumps(result, indent=2) + "\n")

@@ -1,0 +1,353 @@
+"""Pack a :class:`~ftaic.sim.build.RunSetup` into arrays, run the compiled loop, unpack.
+
+``run_batch_fast`` takes the same arguments as :func:`ftaic.sim.closed_loop.run_batch` and
+returns the same :class:`~ftaic.sim.result.SimulationResult`.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
+
+from ftaic.diagnosis.fdi import TEST_NAMES
+from ftaic.errors import ConfigError
+from ftaic.gp import GPCameraModel
+from ftaic.inference import AIC, UAIC
+from ftaic.robots import Planar2DOF
+from ftaic.sensors.camera import DistortedCamera
+from ftaic.sensors.faults import FAULT_KINDS, SENSORS
+from ftaic.sensors.noise import BLOCK_ROWS, child_seed
+from ftaic.sensors.suite import FAULT_NOISE_STREAM, SENSOR_NOISE_STREAM
+from ftaic.sim.build import RunSetup
+from ftaic.sim.result import SimulationResult
+
+CHUNK = 64
+MODES = {"off": 0, "monitor": 1, "test": 2, "on": 3}
+INTEGRATORS = {"euler": 0, "semi_implicit": 1, "rk4": 2}
+TRAJ = ("q", "dq", "mu_q", "mu_dq", "u", "y_q", "y_dq")
+
+
+def _noise(seed, stream: int, K: int, D: int) -> np.ndarray:
+    """The rows the reference's BatchNormalStream hands out, for one trial."""
+    g = np.random.default_rng(child_seed(seed, stream))
+    blocks = -(-K // BLOCK_ROWS)
+    return np.concatenate([g.standard_normal((BLOCK_ROWS, D)) for _ in range(blocks)])[:K]
+
+
+def supported(setup: RunSetup) -> str | None:
+    """None if the fast path runs this set-up, else the reason it does not."""
+    if not isinstance(setup.robot, Planar2DOF):
+        return "the fast path supports the planar 2-DOF arm"
+    if setup.robot.task_dim != 2:
+        return "camera dimension must be 2"
+    return None
+
+
+def _pack(setup: RunSetup, fdi_mode: str):
+    s = setup.scenario
+    robot, ctrl = setup.robot, setup.controller
+    assert isinstance(robot, Planar2DOF)
+    p = robot.params
+    rp = np.array([p.I1z, p.I2z, p.m1, p.m2, p.L1, p.L2, p.Lg1, p.Lg2, p.g, p.d1, p.d2])
+    n, m = robot.n, robot.task_dim
+    cam = ctrl.camera
+    if isinstance(cam, GPCameraModel):
+        cam_code = 0
+        gp = (
+            cam.x_train,
+            cam.alpha,
+            cam._alpha_x,
+            cam.theta,
+            np.array([cam.signal_var]),
+            cam.y_mean,
+            cam.y_scale,
+        )
+    else:
+        cam_code = 1 if isinstance(cam, DistortedCamera) else -1
+        gp = (
+            np.zeros((1, n)),
+            np.zeros((1, m)),
+            np.zeros((m, n, 1)),
+            np.zeros(n),
+            np.zeros(1),
+            np.zeros(m),
+            np.zeros(m),
+        )
+    sens = setup.sensors
+    fdi = setup.fdi if fdi_mode != "off" else None
+    ci = np.zeros(20, dtype=np.int64)
+    cf = np.zeros(16)
+    ci[0], ci[1] = setup.n_steps, s.simulation.control_delay_steps
+    ci[2] = INTEGRATORS[s.simulation.integrator]
+    ci[3], ci[4] = int(sens.camera is not None), sens.camera_period
+    c = s.controller
+    ci[7], ci[8] = (0 if c.belief_start == "prediction" else 1), c.belief_steps
+    ci[11] = cam_code
+    cf[0], cf[1], cf[2], cf[3] = s.simulation.dt, sens.sigma_q, sens.sigma_dq, sens.sigma_v
+    cf[7:10] = s.sensors.camera.distortion
+    zeros_n, zeros_nn = np.zeros(n), np.zeros((n, n))
+    if isinstance(ctrl, UAIC):
+        st = ctrl.settings
+        ci[5], ci[6] = 0, (1 if st.prediction == "dynamics" else 0)
+        ci[9] = 1 if st.pid.i_clamp == "upper" else 0
+        ap = st.action_prior
+        ci[10] = -1 if ap is None else (1 if ap.kind == "gravity" else 0)
+        ci[12] = int(ctrl.free_energy)
+        cf[4], cf[5] = st.kappa_mu, st.kappa_u
+        ctrl_arrays = [
+            st.prec_x,
+            st.prec_u,
+            st.pid.kp,
+            st.pid.kd,
+            st.pid.ki,
+            st.pid.i_max,
+            zeros_n if ap is None else np.asarray(ap.precision, float),
+            zeros_n if ap is None or ap.u is None else np.asarray(ap.u, float),
+            zeros_n,
+            zeros_n,
+        ]
+    else:
+        assert isinstance(ctrl, AIC)
+        sa = ctrl.settings
+        ci[5], ci[10], ci[12] = 1, -1, 1
+        cf[4], cf[6] = sa.kappa_mu, sa.kappa_a
+        ctrl_arrays = [
+            np.ones(2 * n),
+            np.ones(n),
+            zeros_nn,
+            zeros_nn,
+            zeros_nn,
+            zeros_n,
+            zeros_n,
+            zeros_n,
+            sa.prec_mu,
+            sa.prec_mu_p,
+        ]
+    D = 2 * n + m
+    dummy = (
+        np.zeros(1, dtype=np.int64),
+        np.zeros((1, 1)),
+        np.zeros((1, 1, 1)),
+        np.zeros((1, 1, 1)),
+        np.zeros((1, 1)),
+        np.zeros(1, dtype=np.bool_),
+    )
+    tests = [dummy, dummy, dummy]
+    test_on = np.zeros(3, dtype=np.bool_)
+    test_static = np.zeros(3, dtype=np.bool_)
+    test_level = np.ones(3)
+    if fdi is not None:
+        fs = fdi.settings
+        ci[13] = MODES[fdi_mode]
+        ci[14] = 1 if fs.method == "static_spe" else 0
+        ci[15] = {"channel": 0, "sensor": 1, "none": 2}[fs.recovery]
+        ci[16] = int(fs.threshold_form == "paper_literal")
+        ci[17], ci[18] = fs.isolation.exclusion_steps, fs.refractory_steps
+        ci[19] = 1 if fdi.est_p.settings.prediction == "dynamics" else 0
+        cf[10], cf[11], cf[12] = fs.alpha, fs.isolation.dominance, fs.kappa_mu
+        cf[13:16] = fs.static_thresholds
+        ctrl_arrays += [
+            fdi.est_p.settings.prec_x,
+            np.concatenate(
+                [np.full(n, fs.prop_encoder), np.full(n, fs.prop_velocity), np.zeros(m)]
+            ),
+            np.concatenate([np.zeros(2 * n), np.full(m, fs.visual_camera)]),
+        ]
+        for t, name in enumerate(TEST_NAMES):
+            test = fdi.tests.get(name)
+            if test is not None:
+                mo = test.moments
+                tests[t] = (
+                    np.asarray(test.channels, dtype=np.int64),
+                    mo.mean,
+                    mo.cov,
+                    test._whiten,
+                    test._sd,
+                    np.isfinite(test._chol[:, 0, 0]),
+                )
+                test_on[t] = True
+                test_static[t] = mo.kind == "static"
+                test_level[t] = test.level
+        if fdi_mode == "monitor":  # the controller's monitored channels
+            tests[0] = (np.asarray(fdi.channels["controller"], dtype=np.int64),) + dummy[1:]
+    else:
+        ctrl_arrays += [np.ones(2 * n), np.zeros(D), np.zeros(D)]
+    faults = sens.faults
+    f_int = np.zeros((len(faults), 4), dtype=np.int64)
+    f_flt = np.zeros((len(faults), 3))
+    f_ch = np.zeros((len(faults), max(n, m)), dtype=np.bool_)
+    for i, f in enumerate(faults):
+        f_int[i] = SENSORS.index(f.sensor), FAULT_KINDS.index(f.kind), f.k_start, f.k_end
+        f_flt[i] = f.value, f.rate, f.sigma
+        f_ch[i, list(f.channels)] = True
+    prec0 = np.concatenate([setup.precision.yq, setup.precision.ydq, setup.precision.yv])
+    return (
+        ci,
+        cf,
+        rp,
+        gp,
+        f_int,
+        f_flt,
+        f_ch,
+        tuple(ctrl_arrays),
+        prec0,
+        tuple(tests),
+        test_on,
+        test_static,
+        test_level,
+    )
+
+
+def run_batch_fast(
+    setup: RunSetup,
+    seeds: Sequence[Any],
+    progress: Callable[[int, int], None] | None = None,
+    fdi_mode: str = "on",
+    record: Sequence[str] | None = None,
+    workers: int | None = None,
+) -> SimulationResult:
+    """The compiled twin of :func:`ftaic.sim.closed_loop.run_batch`; ``workers`` threads
+    (default: the machine's cores) run chunks of trials in parallel."""
+    from ftaic.fast.kernels import run_batch_kernel
+
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    reason = supported(setup)
+    if reason is not None:
+        raise ConfigError(f"fast path: {reason}; run with --reference")
+    s = setup.scenario
+    if setup.fdi is None:
+        fdi_mode = "off"
+    K, n, m = setup.n_steps, setup.robot.n, setup.robot.task_dim
+    D, B = 2 * n + m, len(seeds)
+    (ci, cf, rp, gp, f_int, f_flt, f_ch, ctrl, prec0, tests, test_on, test_static, test_level) = (
+        _pack(setup, fdi_mode)
+    )
+    start = time.perf_counter()
+    keep = set(
+        ("q", "dq", "mu_q", "mu_dq", "u", "F", "residual", "y_q", "y_dq", "y_v")
+        if record is None
+        else record
+    )
+    keep_traj = bool(keep & {"q", "dq", "mu_q", "mu_dq", "u", "y_q", "y_dq", "y_v"})
+    Kt = K if keep_traj else 1
+    out_traj = np.empty((B, 8, Kt, max(n, m)))
+    out_F = np.empty((B, K if "F" in keep else 1))
+    out_res = np.empty((B, K if "residual" in keep else 1, D))
+    out_fdi = np.full((B, 3, 4, K), np.nan)
+    out_alarm = np.zeros((B, K), dtype=np.bool_)
+    out_mon = np.full((B, 3, K if fdi_mode == "monitor" else 1, D), np.nan)
+    events = np.zeros((B, K if fdi_mode == "on" else 1, 3), dtype=np.int64)
+    n_events = np.zeros(B, dtype=np.int64)
+    q0 = np.asarray(s.robot.q0, dtype=float)
+    dq0 = np.asarray(s.robot.dq0, dtype=float)
+    has_extra = any(f.kind == "noise" for f in setup.sensors.faults)
+    threads = max(1, min(workers, B))
+
+    def chunk(sl: slice) -> None:
+        z = np.stack([_noise(sd, SENSOR_NOISE_STREAM, K, D) for sd in seeds[sl]])
+        if has_extra:
+            extra = np.stack([_noise(sd, FAULT_NOISE_STREAM, K, D) for sd in seeds[sl]])
+        else:
+            extra = np.zeros((z.shape[0], 1, D))
+        run_batch_kernel(
+            ci,
+            cf,
+            rp,
+            gp,
+            q0,
+            dq0,
+            setup.goals,
+            setup.blocked,
+            z,
+            extra,
+            f_int,
+            f_flt,
+            f_ch,
+            ctrl,
+            prec0,
+            tests,
+            test_on,
+            test_static,
+            test_level,
+            out_traj[sl],
+            out_F[sl],
+            out_res[sl],
+            out_fdi[sl],
+            out_alarm[sl],
+            out_mon[sl],
+            events[sl],
+            n_events[sl],
+        )
+
+    # chunks of at most CHUNK trials bound the pre-drawn noise (K × D floats per trial)
+    size = max(1, min(CHUNK, -(-B // threads)))
+    slices = [slice(i, min(i + size, B)) for i in range(0, B, size)]
+    done = 0
+    if threads == 1:
+        for sl in slices:
+            chunk(sl)
+            done += sl.stop - sl.start
+            if progress is not None:
+                progress(done, B)
+    else:  # the kernel releases the GIL: threads use every core, sharing the outputs
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            for sl, _ in zip(slices, pool.map(chunk, slices), strict=True):
+                done += sl.stop - sl.start
+                if progress is not None:
+                    progress(done, B)
+    wall = time.perf_counter() - start
+    arrays: dict[str, np.ndarray] = {}
+    empty = np.empty((B, 0, n))
+    for i, name in enumerate(TRAJ):
+        arrays[name] = out_traj[:, i, :, :n].copy() if name in keep else empty
+    arrays["y_v"] = out_traj[:, 7, :, :m].copy() if "y_v" in keep else empty
+    arrays["F"] = out_F if "F" in keep else empty
+    arrays["residual"] = out_res if "residual" in keep else empty
+    extra_out: dict[str, Any] = {}
+    fdi = setup.fdi if fdi_mode != "off" else None
+    if fdi is not None:
+        if fdi_mode == "monitor":
+            extra_out["residual_p"] = out_mon[:, 1, :, : 2 * n].copy()
+            if fdi.est_v is not None:
+                extra_out["residual_v"] = out_mon[:, 2, :, :m].copy()
+            nc = len(fdi.channels["controller"])
+            extra_out["residual_c"] = out_mon[:, 0, :, :nc].copy()
+        else:
+            names = list(fdi.tests) or ["controller"]
+            for name in names:
+                t = TEST_NAMES.index(name)
+                extra_out[f"d2_{name}"] = out_fdi[:, t, 0].copy()
+                extra_out[f"threshold_{name}"] = out_fdi[:, t, 1].copy()
+                extra_out[f"norm_{name}"] = out_fdi[:, t, 2].copy()
+                extra_out[f"alarm_{name}"] = out_fdi[:, t, 3] == 1.0
+            extra_out["alarm"] = out_alarm
+            if fdi_mode == "on":
+                ev = np.array([None] * B, dtype=object)
+                for b in range(B):
+                    ev[b] = [tuple(int(x) for x in row) for row in events[b, : n_events[b]]]
+                extra_out["events"] = ev
+    from ftaic.sim.closed_loop import _seed_id
+
+    return SimulationResult(
+        t=np.arange(K, dtype=float) * s.simulation.dt,
+        goal=np.broadcast_to(setup.goals, (B, K, n)).copy(),
+        seeds=tuple(_seed_id(x) for x in seeds),
+        scenario_name=s.name,
+        controller=setup.controller.kind,
+        wall_time_s=wall,
+        extra=extra_out,
+        **arrays,
+    )
+
+
+def warm_up(setup: RunSetup) -> None:
+    """Compile the kernels (or load them from numba's cache) on a two-step run."""
+    from dataclasses import replace
+
+    short = replace(setup, n_steps=2, goals=setup.goals[:2], blocked=setup.blocked[:2])
+    run_batch_fast(short, [0], fdi_mode="off", workers=1)
