@@ -1,5 +1,8 @@
 """``ftaic bench``: the reference and the compiled path side by side, in one run.
 
+Batches run the fast path with the tabulated GP and nothing recorded (a campaign's set-up);
+the single-run rows give both GP evaluations.
+
 Everything is measured on the machine it runs on, which the output names; ratios are
 measured side by side in the same process.
 """
@@ -101,6 +104,15 @@ def bench(
         run_batch_fast(setup, [1], workers=1)
         fast_times.append(time.perf_counter() - t)
     fast = min(fast_times)
+    say("fast path with the tabulated GP, no F, nothing recorded (best of 3)")
+    table_s = s.updated({"sensors": {"camera": {"gp_evaluation": "table"}}})
+    table_setup = build_run(table_s, free_energy=False).with_calibration(cal)
+    table_times = []
+    for _ in range(3):
+        t = time.perf_counter()
+        run_batch_fast(table_setup, [1], workers=1, record=())
+        table_times.append(time.perf_counter() - t)
+    fast_table = min(table_times)
     cores = os.cpu_count() or 1
     rows = []
     for B in batches:
@@ -108,7 +120,7 @@ def bench(
         t = time.perf_counter()
         for start in range(0, B, 100):  # 100 at a time keeps the FDI records small
             seeds = list(range(start, min(start + 100, B)))
-            run_batch_fast(setup, seeds, workers=cores, record=())
+            run_batch_fast(table_setup, seeds, workers=cores, record=())
         wall = time.perf_counter() - t
         rows.append({"B": B, "wall_s": wall, "runs_per_s": B / wall})
     say("step API")
@@ -130,6 +142,8 @@ def bench(
         "fast_run_s": fast,
         "fast_us_per_step": fast / K * 1e6,
         "speedup": ref / fast,
+        "fast_table_run_s": fast_table,
+        "speedup_table": ref / fast_table,
         "real_time_factor_fast": (K * s.simulation.dt) / fast,
         "batches": rows,
         "runs_per_min_all_cores": 60 * rows[-1]["runs_per_s"] if rows else None,

@@ -323,9 +323,15 @@ def bench(
         f"{r['fast_run_s'] * 1e3:.0f} ms ({r['fast_us_per_step']:.1f} µs/step)",
     )
     table.add_row("speed-up", f"{r['speedup']:.0f}×")
+    table.add_row(
+        "fast path, tabulated GP, no F, no record",
+        f"{r['fast_table_run_s'] * 1e3:.0f} ms ({r['speedup_table']:.0f}× the reference)",
+    )
     table.add_row("faster than real time", f"{r['real_time_factor_fast']:.0f}×")
     for row in r["batches"]:
-        table.add_row(f"batch of {row['B']} (all cores)", f"{row['runs_per_s']:.1f} runs/s")
+        table.add_row(
+            f"batch of {row['B']} (all cores, tabulated GP)", f"{row['runs_per_s']:.1f} runs/s"
+        )
     table.add_row("runs per minute, all cores", f"{r['runs_per_min_all_cores']:.0f}")
     table.add_row("compile, cold cache", f"{r['compile_cold_s']:.1f} s")
     table.add_row("compile, warm cache", f"{r['compile_warm_s']:.2f} s")

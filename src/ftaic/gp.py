@@ -257,3 +257,110 @@ def fitted_camera_model(
     if use_cache:
         model.save(path)
     return model
+
+
+def _hermite(t: Array) -> tuple[Array, Array, Array, Array, Array, Array, Array, Array]:
+    """Cubic Hermite basis h00, h10, h01, h11 at t and their derivatives in t."""
+    t2, t3 = t * t, t * t * t
+    return (
+        2 * t3 - 3 * t2 + 1,
+        t3 - 2 * t2 + t,
+        -2 * t3 + 3 * t2,
+        t3 - t2,
+        6 * t2 - 6 * t,
+        3 * t2 - 4 * t + 1,
+        -6 * t2 + 6 * t,
+        3 * t2 - 2 * t,
+    )
+
+
+@dataclass(frozen=True)
+class TabulatedGP:
+    """The fitted GP's mean tabulated on a G×G grid over its box, evaluated by bicubic
+    Hermite interpolation of the exact nodal values f, ∂f/∂q1, ∂f/∂q2, ∂²f/∂q1∂q2 (so the
+    Jacobian is the exact derivative of the interpolant). Outside the box the exact GP is
+    used. Two joints only (the planar arm). The interpolation error against the exact GP is
+    measured by :meth:`max_error` and reported in docs/performance.md."""
+
+    exact: GPCameraModel
+    low: Array  # (2,)
+    step: Array  # (2,)
+    nodes: Array  # (G, G, m, 4): f, f_q1, f_q2, f_q1q2 at the grid nodes
+
+    @property
+    def dim(self) -> int:
+        return self.exact.dim
+
+    @classmethod
+    def build(cls, exact: GPCameraModel, low, high, points: int = 128) -> TabulatedGP:
+        if exact.x_train.shape[1] != 2:
+            raise ValueError("the GP table is for two joints")
+        low, high = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
+        g1, g2 = (np.linspace(low[j], high[j], points) for j in range(2))
+        q = np.stack(np.meshgrid(g1, g2, indexing="ij"), axis=-1)  # (G, G, 2)
+        k = exact.kernel_vector(q)  # (G, G, N)
+        d = q[..., None, :] - exact.x_train  # (G, G, N, 2)
+        th = exact.theta
+        w1, w2 = -th[0] * d[..., 0], -th[1] * d[..., 1]
+        nodes = np.empty((points, points, exact.dim, 4))
+        for o in range(exact.dim):
+            ka = k * exact.alpha[:, o]
+            sc = exact.y_scale[o]
+            nodes[..., o, 0] = exact.y_mean[o] + sc * ka.sum(-1)
+            nodes[..., o, 1] = sc * (w1 * ka).sum(-1)
+            nodes[..., o, 2] = sc * (w2 * ka).sum(-1)
+            nodes[..., o, 3] = sc * (w1 * w2 * ka).sum(-1)
+        return cls(exact, low, (high - low) / (points - 1), nodes)
+
+    def mean(self, q: Array) -> Array:
+        return self.mean_and_jacobian(q)[0]
+
+    def mean_and_jacobian(self, q: Array) -> tuple[Array, Array]:
+        G = self.nodes.shape[0]
+        u = (q - self.low) / self.step
+        inside = np.all((u >= 0) & (u <= G - 1), axis=-1)
+        cell = np.clip(np.floor(u).astype(int), 0, G - 2)
+        t = u - cell
+        i, j = cell[..., 0], cell[..., 1]
+        b1, b2 = _hermite(t[..., 0]), _hermite(t[..., 1])
+        hx, hy = self.step
+        mean = np.zeros(q.shape[:-1] + (self.dim,))
+        jac = np.zeros(q.shape[:-1] + (self.dim, 2))
+        for a in (0, 1):
+            for b in (0, 1):
+                node = self.nodes[i + a, j + b]  # (..., m, 4)
+                h0x, h1x, d0x, d1x = b1[2 * a], b1[2 * a + 1], b1[4 + 2 * a], b1[5 + 2 * a]
+                h0y, h1y, d0y, d1y = b2[2 * b], b2[2 * b + 1], b2[4 + 2 * b], b2[5 + 2 * b]
+                f, fx, fy, fxy = (node[..., c] for c in range(4))
+                mean += (
+                    f * (h0x * h0y)[..., None]
+                    + fx * (hx * h1x * h0y)[..., None]
+                    + fy * (hy * h0x * h1y)[..., None]
+                    + fxy * (hx * hy * h1x * h1y)[..., None]
+                )
+                jac[..., 0] += (
+                    f * (d0x * h0y / hx)[..., None]
+                    + fx * (d1x * h0y)[..., None]
+                    + fy * (hy * d0x * h1y / hx)[..., None]
+                    + fxy * (hy * d1x * h1y)[..., None]
+                )
+                jac[..., 1] += (
+                    f * (h0x * d0y / hy)[..., None]
+                    + fx * (hx * h1x * d0y / hy)[..., None]
+                    + fy * (h0x * d1y)[..., None]
+                    + fxy * (hx * h1x * d1y)[..., None]
+                )
+        if not np.all(inside):
+            em, ej = self.exact.mean_and_jacobian(q)
+            mean = np.where(inside[..., None], mean, em)
+            jac = np.where(inside[..., None, None], jac, ej)
+        return mean, jac
+
+    def max_error(self, samples: int = 20000, seed: int = 0) -> tuple[float, float]:
+        """Largest |mean − exact mean| (m) and |J − exact J| (m/rad) at uniform points."""
+        rng = np.random.default_rng(seed)
+        high = self.low + self.step * (self.nodes.shape[0] - 1)
+        q = rng.uniform(self.low, high, size=(samples, 2))
+        m, j = self.mean_and_jacobian(q)
+        em, ej = self.exact.mean_and_jacobian(q)
+        return float(np.abs(m - em).max()), float(np.abs(j - ej).max())

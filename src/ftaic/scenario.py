@@ -71,6 +71,10 @@ class Camera(_Section):
     gp_restarts: Annotated[int, Field(ge=0, le=50)] = 3
     #: noise of the GP's training readings; None: the camera's sigma
     gp_sigma: NonNegFloat | None = None
+    #: how the fitted GP is evaluated: "exact" (Eq. 14, N kernel terms) or "table"
+    #: (bicubic interpolation on a gp_table_points² grid over gp_box; error in docs)
+    gp_evaluation: Literal["exact", "table"] = "exact"
+    gp_table_points: Annotated[int, Field(ge=8, le=2048)] = 128
 
 
 class Sensors(_Section):

@@ -16,7 +16,7 @@ import numpy as np
 
 from ftaic.diagnosis.fdi import TEST_NAMES
 from ftaic.errors import ConfigError
-from ftaic.gp import GPCameraModel
+from ftaic.gp import GPCameraModel, TabulatedGP
 from ftaic.inference import AIC, UAIC
 from ftaic.robots import Planar2DOF
 from ftaic.sensors.camera import DistortedCamera
@@ -56,19 +56,26 @@ def _pack(setup: RunSetup, fdi_mode: str):
     rp = np.array([p.I1z, p.I2z, p.m1, p.m2, p.L1, p.L2, p.Lg1, p.Lg2, p.g, p.d1, p.d2])
     n, m = robot.n, robot.task_dim
     cam = ctrl.camera
-    if isinstance(cam, GPCameraModel):
-        cam_code = 0
-        gp = (
-            cam.x_train,
-            cam.alpha,
-            cam._alpha_x,
-            cam.theta,
-            np.array([cam.signal_var]),
-            cam.y_mean,
-            cam.y_scale,
-        )
+    no_table = (np.zeros(2), np.ones(2), np.zeros((2, 2, m, 4)))
+    if isinstance(cam, TabulatedGP):
+        cam_code, exact = 2, cam.exact
+        table = (cam.low, cam.step, cam.nodes)
+    elif isinstance(cam, GPCameraModel):
+        cam_code, exact, table = 0, cam, no_table
     else:
         cam_code = 1 if isinstance(cam, DistortedCamera) else -1
+        exact, table = None, no_table
+    if exact is not None:
+        gp = (
+            exact.x_train,
+            exact.alpha,
+            exact._alpha_x,
+            exact.theta,
+            np.array([exact.signal_var]),
+            exact.y_mean,
+            exact.y_scale,
+        ) + table
+    else:
         gp = (
             np.zeros((1, n)),
             np.zeros((1, m)),
@@ -77,7 +84,7 @@ def _pack(setup: RunSetup, fdi_mode: str):
             np.zeros(1),
             np.zeros(m),
             np.zeros(m),
-        )
+        ) + table
     sens = setup.sensors
     fdi = setup.fdi if fdi_mode != "off" else None
     ci = np.zeros(20, dtype=np.int64)

@@ -197,9 +197,80 @@ def gp_camera(X, alpha, alpha_x, theta, signal_var, y_mean, y_scale, q, want_jac
 
 
 @njit(cache=True)
+def gp_table(low, step, nodes, q, want_jac):
+    """TabulatedGP.mean_and_jacobian inside the box (bicubic Hermite); ok=False outside."""
+    G = nodes.shape[0]
+    m = nodes.shape[2]
+    g = np.zeros(m)
+    J = np.zeros((m, 2))
+    u0, u1 = (q[0] - low[0]) / step[0], (q[1] - low[1]) / step[1]
+    if not (0.0 <= u0 <= G - 1 and 0.0 <= u1 <= G - 1):
+        return g, J, False
+    i, j = min(max(int(math.floor(u0)), 0), G - 2), min(max(int(math.floor(u1)), 0), G - 2)
+    t, v = u0 - i, u1 - j
+    hx, hy = step[0], step[1]
+    bx = (
+        2 * t**3 - 3 * t**2 + 1,
+        t**3 - 2 * t**2 + t,
+        -2 * t**3 + 3 * t**2,
+        t**3 - t**2,
+        6 * t**2 - 6 * t,
+        3 * t**2 - 4 * t + 1,
+        -6 * t**2 + 6 * t,
+        3 * t**2 - 2 * t,
+    )
+    by = (
+        2 * v**3 - 3 * v**2 + 1,
+        v**3 - 2 * v**2 + v,
+        -2 * v**3 + 3 * v**2,
+        v**3 - v**2,
+        6 * v**2 - 6 * v,
+        3 * v**2 - 4 * v + 1,
+        -6 * v**2 + 6 * v,
+        3 * v**2 - 2 * v,
+    )
+    for a in range(2):
+        for b in range(2):
+            h0x, h1x, d0x, d1x = bx[2 * a], bx[2 * a + 1], bx[4 + 2 * a], bx[5 + 2 * a]
+            h0y, h1y, d0y, d1y = by[2 * b], by[2 * b + 1], by[4 + 2 * b], by[5 + 2 * b]
+            for o in range(m):
+                f, fx, fy, fxy = (
+                    nodes[i + a, j + b, o, 0],
+                    nodes[i + a, j + b, o, 1],
+                    nodes[i + a, j + b, o, 2],
+                    nodes[i + a, j + b, o, 3],
+                )
+                g[o] += (
+                    f * (h0x * h0y)
+                    + fx * (hx * h1x * h0y)
+                    + fy * (hy * h0x * h1y)
+                    + fxy * (hx * hy * h1x * h1y)
+                )
+                if want_jac:
+                    J[o, 0] += (
+                        f * (d0x * h0y / hx)
+                        + fx * (d1x * h0y)
+                        + fy * (hy * d0x * h1y / hx)
+                        + fxy * (hy * d1x * h1y)
+                    )
+                    J[o, 1] += (
+                        f * (h0x * d0y / hy)
+                        + fx * (hx * h1x * d0y / hy)
+                        + fy * (h0x * d1y)
+                        + fxy * (hx * h1x * d1y)
+                    )
+    return g, J, True
+
+
+@njit(cache=True)
 def camera_model(cam_code, rp, dist, gp, q, want_jac, m, n):
-    """The controller's observation model: 0 GP, 1 exact camera, −1 none (zeros)."""
-    if cam_code == 0:
+    """The controller's observation model: 0 GP, 2 tabulated GP (exact GP outside its
+    box), 1 exact camera, −1 none (zeros)."""
+    if cam_code == 2:
+        g, J, ok = gp_table(gp[7], gp[8], gp[9], q, want_jac)
+        if ok:
+            return g, J
+    if cam_code == 0 or cam_code == 2:
         return gp_camera(gp[0], gp[1], gp[2], gp[3], gp[4][0], gp[5], gp[6], q, want_jac)
     if cam_code == 1:
         return exact_camera(rp, dist, q, want_jac)

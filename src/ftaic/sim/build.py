@@ -10,7 +10,7 @@ import numpy as np
 from ftaic.diagnosis.fdi import Calibration, FDISettings, FDISystem
 from ftaic.diagnosis.isolation import IsolationSettings
 from ftaic.errors import ConfigError
-from ftaic.gp import GPSettings, fitted_camera_model
+from ftaic.gp import GPSettings, TabulatedGP, fitted_camera_model
 from ftaic.inference import (
     AIC,
     UAIC,
@@ -65,7 +65,14 @@ def build_camera_model(s: Scenario, robot: Robot) -> CameraModel | None:
         restarts=cam.gp_restarts,
         robot_key=s.robot.model,
     )
-    return fitted_camera_model(robot, settings)
+    model = fitted_camera_model(robot, settings)
+    if cam.gp_evaluation == "table":
+        if robot.n != 2:
+            raise ConfigError(
+                "sensors.camera.gp_evaluation: 'table' is for two joints; use 'exact'"
+            )
+        return TabulatedGP.build(model, low, high, cam.gp_table_points)
+    return model
 
 
 def build_controller(
