@@ -22,5 +22,8 @@ lint: $(STAMP)
 test: lint
 	$(BIN)/python -m pytest -q
 
+bench: $(STAMP)
+	$(BIN)/ftaic bench --json benchmarks/latest.json
+
 clean:
 	rm -rf $(VENV) results .pytest_cache .mypy_cache .ruff_cache
