@@ -182,16 +182,21 @@ def gp_camera(X, alpha, alpha_x, theta, signal_var, y_mean, y_scale, q, want_jac
         k[i] = signal_var * math.exp(-0.5 * quad)
     g = np.empty(m)
     J = np.zeros((m, n))
+    w = np.empty(N)
     for o in range(m):
-        ka = 0.0
         for i in range(N):
-            ka += k[i] * alpha[i, o]
+            w[i] = k[i] * alpha[i, o]
+        ka = 0.0  # sequential; NumPy sums pairwise and its exp differs by an ulp: ~1e-12
+        for i in range(N):
+            ka += w[i]
         g[o] = y_mean[o] + y_scale[o] * ka
         if want_jac:
             for j in range(n):
+                for i in range(N):
+                    w[i] = k[i] * alpha_x[o, j, i]
                 mom = 0.0
                 for i in range(N):
-                    mom += k[i] * alpha_x[o, j, i]
+                    mom += w[i]
                 J[o, j] = y_scale[o] * (-(q[j] * ka - mom) * theta[j])
     return g, J
 
@@ -800,7 +805,8 @@ def run_trial(
                     out_fdi[t, 0, k], out_fdi[t, 1, k], out_fdi[t, 2, k] = d2, thr, nz
                     out_fdi[t, 3, k] = 1.0 if al else 0.0
                     alarms[t] = al
-                    norms[t] = nz if np.isfinite(nz) else 0.0
+                    # as np.nan_to_num: NaN → 0, ±inf → ±max float
+                    norms[t] = 0.0 if np.isnan(nz) else min(nz, 1.7976931348623157e308)
                     if t == 0 and chans.shape[0] > 2 * n:
                         zs_c_cam[:] = zt[2 * n :]
                     elif t == 1:
@@ -973,6 +979,8 @@ def run_trial(
         u_applied = commands[delay].copy()
         # 7. record
         kr = k if out_traj.shape[1] > 1 else 0  # length-1 outputs: nothing is kept
+        kf = k if out_F.shape[0] > 1 else 0
+        ks = k if out_res.shape[0] > 1 else 0
         for j in range(n):
             out_traj[0, kr, j] = q[j]
             out_traj[1, kr, j] = dq[j]
@@ -983,9 +991,9 @@ def run_trial(
             out_traj[6, kr, j] = y[n + j]
         for c in range(m):
             out_traj[7, kr, c] = y[2 * n + c]
-        out_F[kr] = F
+        out_F[kf] = F
         for c in range(D):
-            out_res[kr, c] = residual[c]
+            out_res[ks, c] = residual[c]
         # 6. plant
         if blocked[k]:
             dq = np.zeros(n)
