@@ -642,3 +642,22 @@ def test_paper_encoder_fault_full_length_matches_reference(paper_encoder_fault_s
         1e-12,
         relative=True,
     )
+
+
+def test_uncalibrated_detector_raises_on_both_paths():
+    """Both paths refuse to test without healthy moments (no silent 'never alarms')."""
+    from ftaic.errors import NotCalibratedError
+
+    s = scenario_from_dict(
+        {
+            "simulation": {"duration": 0.05},
+            "sensors": {"camera": {"model": "exact"}},
+            "fdi": {"enabled": True},
+            "targets": [{"t": 0.0, "q": [-0.2, 0.5]}],
+        }
+    )
+    setup = build_run(s)
+    with pytest.raises(NotCalibratedError):
+        run_batch(setup, [1])
+    with pytest.raises(NotCalibratedError):
+        run_batch_fast(setup, [1])

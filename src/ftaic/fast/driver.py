@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from ftaic.diagnosis.fdi import TEST_NAMES
-from ftaic.errors import ConfigError
+from ftaic.errors import ConfigError, NotCalibratedError
 from ftaic.gp import GPCameraModel, TabulatedGP
 from ftaic.inference import AIC, UAIC
 from ftaic.robots import Planar2DOF
@@ -229,6 +229,10 @@ def run_batch_fast(
     s = setup.scenario
     if setup.fdi is None:
         fdi_mode = "off"
+    elif fdi_mode in ("test", "on") and setup.fdi.needs_calibration and not setup.fdi.tests:
+        raise NotCalibratedError(
+            "the detector has no healthy moments: run `ftaic calibrate` or pass a calibration"
+        )
     K, n, m = setup.n_steps, setup.robot.n, setup.robot.task_dim
     D, B = 2 * n + m, len(seeds)
     (ci, cf, rp, gp, f_int, f_flt, f_ch, ctrl, prec0, tests, test_on, test_static, test_level) = (
