@@ -62,10 +62,13 @@ def fault_case(
         out["rmse_post"].append(belief_rmse(trial, k_from=k_f).tolist())
     k0, k1 = s.step_of(window[0]), s.step_of(window[1])
     out["window_t"] = r.t[k0:k1].tolist()
+    # for the figure, the tests without isolation ("test" mode): after an isolation the
+    # channel leaves every test, which would hide how far past the threshold it went
+    rt = run(setup, seeds, fdi_mode="test", record=(), reference=reference, workers=1)
     for test in ("controller", "proprioceptive", "visual"):
         key = f"norm_{test}"
-        if key in r.extra:
-            out[f"norm_{test}"] = r.extra[key][:, k0:k1]
+        if key in rt.extra:
+            out[f"norm_{test}"] = rt.extra[key][:, k0:k1]
     ex = r.trial(0)
     out["example"] = {
         "t": ex.t[::THIN],

@@ -59,7 +59,7 @@ def fig_normalised_statistic(case: dict[str, Any], path: Path, title: str) -> No
     ax.set_ylim(1e-3, None)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("normalised statistic $d_M^2/(n_r/\\alpha)$ (-)")
-    ax.set_title(f"{title}, $\\alpha$ = {case['alpha']}")
+    ax.set_title(f"{title}, $\\alpha$ = {case['alpha']} (tests shown without isolation)")
     ax.legend(fontsize=7.5, loc="upper left", framealpha=0.9)
     ax.grid(alpha=0.3, which="both")
     fig.savefig(path, dpi=150)
