@@ -563,6 +563,37 @@ def zero_channel(prec, sensor, channel, n, m):
         prec[base + channel] = 0.0
 
 
+@njit(cache=True)
+def uaic_action(ci, cf, rp, ctrl, mu, mu_u, iota, goal):
+    """ι update, f* = PID on the beliefs and μ_u, Eq. (15)–(17) (UAIC.goal_steering and
+    UAIC.action); ``iota`` is updated in place. Returns (μ_u, f*)."""
+    n = goal.shape[0]
+    dt, kappa_u = cf[0], cf[5]
+    prec_u, kp, kd, ki, i_max = ctrl[1], ctrl[2], ctrl[3], ctrl[4], ctrl[5]
+    ap_prec, ap_u = ctrl[6], ctrl[7]
+    err = goal - mu[:n]
+    for j in range(n):
+        v = min(iota[j] + dt * err[j], i_max[j])
+        if ci[9] == 0:  # symmetric clamp
+            v = max(v, -i_max[j])
+        iota[j] = v
+    f_star = matvec(kp, err) + matvec(kd, -mu[n:]) + matvec(ki, iota)
+    prior_kind = ci[10]
+    u_ff = np.zeros(n)
+    if prior_kind == 1:
+        u_ff = gravity_torque(rp, goal)
+    elif prior_kind == 0:
+        u_ff = ap_u.copy()
+    if np.isinf(kappa_u):
+        if prior_kind < 0:
+            return f_star, f_star
+        return (prec_u * f_star + ap_prec * u_ff) / (prec_u + ap_prec), f_star
+    grad = prec_u * (mu_u - f_star)
+    if prior_kind >= 0:
+        grad = grad + ap_prec * (mu_u - u_ff)
+    return mu_u - dt * kappa_u * grad, f_star
+
+
 # -- one trial of the closed loop (sim.closed_loop.run_batch, SPEC §13) ----------------
 # ci (ints): 0 K, 1 delay, 2 integrator, 3 camera on, 4 camera period, 5 controller
 # (0 uaic, 1 aic), 6 prediction, 7 belief start (0 prediction, 1 previous), 8 belief steps,
@@ -628,9 +659,8 @@ def run_trial(
     dt = cf[0]
     sig = cf[1:4]
     dist = cf[7:10]
-    kappa_mu, kappa_u, kappa_a = cf[4], cf[5], cf[6]
-    prec_x, prec_u, kp, kd, ki, i_max = ctrl[0], ctrl[1], ctrl[2], ctrl[3], ctrl[4], ctrl[5]
-    ap_prec, ap_u, prec_mu, prec_mu_p = ctrl[6], ctrl[7], ctrl[8], ctrl[9]
+    kappa_mu, kappa_a = cf[4], cf[6]
+    prec_x, prec_u, prec_mu, prec_mu_p = ctrl[0], ctrl[1], ctrl[8], ctrl[9]
     fp_prec_x, fp_prec, fv_prec = ctrl[10], ctrl[11].copy(), ctrl[12].copy()
     prec = prec0.copy()
     q, dq = q0.copy(), dq0.copy()
@@ -882,30 +912,7 @@ def run_trial(
                 n,
                 m,
             )
-            err = goal - mu[:n]
-            for j in range(n):
-                v = iota[j] + dt * err[j]
-                v = min(v, i_max[j])
-                if ci[CI_CLAMP] == 0:
-                    v = max(v, -i_max[j])
-                iota[j] = v
-            f_star = matvec(kp, err) + matvec(kd, -mu[n:]) + matvec(ki, iota)
-            prior_kind = ci[CI_PRIOR]
-            u_ff = np.zeros(n)
-            if prior_kind == 1:
-                u_ff = gravity_torque(rp, goal)
-            elif prior_kind == 0:
-                u_ff = ap_u.copy()
-            if np.isinf(kappa_u):
-                if prior_kind < 0:
-                    new_u = f_star
-                else:
-                    new_u = (prec_u * f_star + ap_prec * u_ff) / (prec_u + ap_prec)
-            else:
-                grad = prec_u * (mu_u - f_star)
-                if prior_kind >= 0:
-                    grad = grad + ap_prec * (mu_u - u_ff)
-                new_u = mu_u - dt * kappa_u * grad
+            new_u, f_star = uaic_action(ci, cf, rp, ctrl, mu, mu_u, iota, goal)
             if fe:
                 g2, _ = camera_model(cam_code, rp, dist, gp, mu[:n], False, m, n)
                 e2, p2 = sensory_errors(y, mu[:n], mu[n:], g2, use_cam, n, m)
@@ -1077,10 +1084,9 @@ def uaic_step(ci, cf, rp, gp, ctrl, prec, mu, mu_u, iota, u_hist, y, goal):
     pred_code, start_code, steps = ci[CI_PRED], ci[CI_START], ci[CI_STEPS]
     cam_code = ci[CI_CAM_MODEL]
     use_cam = cam_code >= 0
-    dt, kappa_mu, kappa_u = cf[0], cf[4], cf[5]
+    dt, kappa_mu = cf[0], cf[4]
     dist = cf[7:10]
-    prec_x, prec_u, kp, kd, ki, i_max = ctrl[0], ctrl[1], ctrl[2], ctrl[3], ctrl[4], ctrl[5]
-    ap_prec, ap_u = ctrl[6], ctrl[7]
+    prec_x = ctrl[0]
     x_hat = predict(pred_code, integ, rp, mu, u_hist[delay], dt, n)
     start = x_hat if start_code == 0 else mu.copy()
     g, J = camera_model(cam_code, rp, dist, gp, start[:n], True, m, n)
@@ -1104,29 +1110,7 @@ def uaic_step(ci, cf, rp, gp, ctrl, prec, mu, mu_u, iota, u_hist, y, goal):
         n,
         m,
     )
-    err = goal - new_mu[:n]
-    for j in range(n):
-        v = min(iota[j] + dt * err[j], i_max[j])
-        if ci[CI_CLAMP] == 0:
-            v = max(v, -i_max[j])
-        iota[j] = v
-    f_star = matvec(kp, err) + matvec(kd, -new_mu[n:]) + matvec(ki, iota)
-    prior_kind = ci[CI_PRIOR]
-    u_ff = np.zeros(n)
-    if prior_kind == 1:
-        u_ff = gravity_torque(rp, goal)
-    elif prior_kind == 0:
-        u_ff = ap_u.copy()
-    if np.isinf(kappa_u):
-        if prior_kind < 0:
-            new_u = f_star
-        else:
-            new_u = (prec_u * f_star + ap_prec * u_ff) / (prec_u + ap_prec)
-    else:
-        grad = prec_u * (mu_u - f_star)
-        if prior_kind >= 0:
-            grad = grad + ap_prec * (mu_u - u_ff)
-        new_u = mu_u - dt * kappa_u * grad
+    new_u, _ = uaic_action(ci, cf, rp, ctrl, new_mu, mu_u, iota, goal)
     mu[:] = new_mu
     mu_u[:] = new_u
     for j in range(delay, 0, -1):
