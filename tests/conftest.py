@@ -11,6 +11,35 @@ from ftaic.scenario import Scenario, load_scenario
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 
+#: trajectory.csv columns of SPEC §11 (2 joints, FDI off), and summary.json's required keys
+SPEC_COLUMNS = [
+    "t",
+    "q1",
+    "q2",
+    "dq1",
+    "dq2",
+    "mu_q1",
+    "mu_q2",
+    "mu_dq1",
+    "mu_dq2",
+    "u1",
+    "u2",
+    "goal1",
+    "goal2",
+    "F",
+]
+SUMMARY_KEYS = {
+    "e_ss",
+    "rmse_belief",
+    "settling_time",
+    "overshoot_pct",
+    "detections",
+    "false_alarms",
+    "wall_time_s",
+    "ftaic_version",
+    "seed",
+}
+
 
 def noise_free(s: Scenario) -> Scenario:
     """The same scenario with every sensor sigma set to 0 (the GP is then fitted noise-free)."""

@@ -21,36 +21,10 @@ from ftaic import cli
 from ftaic.errors import NumericalError
 from ftaic.scenario import Scenario, load_scenario
 
-from .conftest import SCENARIOS
+from .conftest import SCENARIOS, SPEC_COLUMNS, SUMMARY_KEYS
 
+COLUMNS = SPEC_COLUMNS
 DURATION = 0.5  # s: 500 steps of the authors' AIC example, camera disabled (no GP fit)
-COLUMNS = [
-    "t",
-    "q1",
-    "q2",
-    "dq1",
-    "dq2",
-    "mu_q1",
-    "mu_q2",
-    "mu_dq1",
-    "mu_dq2",
-    "u1",
-    "u2",
-    "goal1",
-    "goal2",
-    "F",
-]
-SUMMARY_KEYS = {
-    "e_ss",
-    "rmse_belief",
-    "settling_time",
-    "overshoot_pct",
-    "detections",
-    "false_alarms",
-    "wall_time_s",
-    "ftaic_version",
-    "seed",
-}
 
 
 def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:

@@ -10,7 +10,7 @@ from ftaic.scenario import load_scenario
 from ftaic.sim.build import build_run
 from ftaic.sim.closed_loop import run_batch, simulate, simulate_batch
 
-from .conftest import SCENARIOS, noise_free, shortened
+from .conftest import SCENARIOS, SUMMARY_KEYS, noise_free, shortened
 
 
 def test_noise_free_authors_aic_reaches_goal_within_1e4():
@@ -91,16 +91,6 @@ def test_camera_at_lower_frame_rate_skips_missing_frames(paper_healthy):
 def test_summary_fields(paper_healthy):
     r = simulate(shortened(paper_healthy, 1.0))
     sm = summary(r)
-    for key in (
-        "e_ss",
-        "rmse_belief",
-        "settling_time",
-        "overshoot_pct",
-        "detections",
-        "false_alarms",
-        "wall_time_s",
-        "ftaic_version",
-        "seed",
-    ):
+    for key in SUMMARY_KEYS:
         assert key in sm
     assert len(sm["e_ss"]) == 2 and sm["seed"] == paper_healthy.simulation.seed

@@ -15,7 +15,7 @@ from ftaic.scenario import load_scenario
 from ftaic.sim.build import build_run
 from ftaic.sim.closed_loop import run_batch
 
-from .conftest import SCENARIOS
+from .conftest import SCENARIOS, SPEC_COLUMNS
 
 
 def _small_fault_scenario(tmp_path, duration=8.6):
@@ -77,22 +77,7 @@ def test_simulate_with_fdi_writes_detections_and_fdi_columns(calibrated):
     assert res.returncode == 0, res.stderr
     assert "calibrating" not in res.stderr  # the cached calibration was reused
     frame = pd.read_csv(out / "trajectory.csv", keep_default_na=False)
-    base = [
-        "t",
-        "q1",
-        "q2",
-        "dq1",
-        "dq2",
-        "mu_q1",
-        "mu_q2",
-        "mu_dq1",
-        "mu_dq2",
-        "u1",
-        "u2",
-        "goal1",
-        "goal2",
-        "F",
-    ]
+    base = SPEC_COLUMNS
     assert list(frame.columns[: len(base) + 6]) == base + [
         "d2",
         "d2_threshold",
