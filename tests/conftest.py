@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ftaic.scenario import Scenario, load_scenario
@@ -70,3 +71,13 @@ def shortened(s: Scenario, duration: float) -> Scenario:
             f["t_end"] = None
     data["disturbances"] = [d for d in data["disturbances"] if d["t_start"] < duration]
     return s.updated(data)
+
+
+def central_difference(f, x: np.ndarray, h: float = 1e-5) -> np.ndarray:
+    """∂f/∂x by central differences for f: (..., n) -> (..., m); result (..., m, n)."""
+    cols = []
+    for j in range(x.shape[-1]):
+        e = np.zeros(x.shape[-1])
+        e[j] = h
+        cols.append((f(x + e) - f(x - e)) / (2 * h))
+    return np.stack(cols, axis=-1)

@@ -11,8 +11,9 @@ from hypothesis.extra.numpy import arrays
 from ftaic.robots.planar2dof import Planar2DOF
 from ftaic.sensors.camera import DistortedCamera, barrel_distortion, barrel_distortion_jacobian
 
+from .conftest import central_difference
+
 DEFAULT_K = (-1.5e-3, 5e-6, 0.0)  # SPEC §2
-H = 1e-5  # central finite-difference step
 FD_RTOL = 1e-5
 FD_ATOL_SCALE = 1e-7  # atol = FD_ATOL_SCALE * ||J||
 PROPERTY = settings(max_examples=200, deadline=None, derandomize=True, database=None)
@@ -24,16 +25,6 @@ ROBOT = Planar2DOF()
 def _private_cache(tmp_path, monkeypatch):
     """Nothing here should touch a cache, but never let it be ~/.cache."""
     monkeypatch.setenv("FTAIC_CACHE_DIR", str(tmp_path / "cache"))
-
-
-def central_difference(f, x: np.ndarray, h: float = H) -> np.ndarray:
-    """∂f/∂x by central differences for f: (..., n) -> (..., m); result (..., m, n)."""
-    cols = []
-    for j in range(x.shape[-1]):
-        e = np.zeros(x.shape[-1])
-        e[j] = h
-        cols.append((f(x + e) - f(x - e)) / (2 * h))
-    return np.stack(cols, axis=-1)
 
 
 def assert_matches_fd(jac: np.ndarray, fd: np.ndarray) -> None:

@@ -17,6 +17,8 @@ from ftaic.gp import GPCameraModel, GPSettings, cache_dir, fitted_camera_model, 
 from ftaic.robots.planar2dof import Planar2DOF
 from ftaic.sensors.camera import DistortedCamera
 
+from .conftest import central_difference
+
 ROBOT = Planar2DOF()
 DEFAULT = GPSettings()
 LOW, HIGH = np.asarray(DEFAULT.box_low), np.asarray(DEFAULT.box_high)
@@ -24,7 +26,6 @@ MARGIN = 0.3  # "a bit beyond the training box"
 
 SKLEARN_ATOL = 1e-8  # m, our mean vs GaussianProcessRegressor.predict
 RMSE_LIMIT = 3e-3  # m, held-out RMSE of the default model
-H = 1e-5  # central finite-difference step, rad
 FD_RTOL = 1e-5
 FD_ATOL_SCALE = 1e-7  # atol = FD_ATOL_SCALE * ||J||
 PROPERTY = settings(max_examples=100, deadline=None, derandomize=True, database=None)
@@ -78,16 +79,6 @@ def sklearn_fit(request, single_thread_blas):
 def uniform_points(n: int, seed: int, margin: float = 0.0) -> np.ndarray:
     rng = np.random.default_rng(seed)
     return rng.uniform(LOW - margin, HIGH + margin, size=(n, 2))
-
-
-def central_difference(f, x: np.ndarray, h: float = H) -> np.ndarray:
-    """∂f/∂x by central differences for f: (..., n) -> (..., m); result (..., m, n)."""
-    cols = []
-    for j in range(x.shape[-1]):
-        e = np.zeros(x.shape[-1])
-        e[j] = h
-        cols.append((f(x + e) - f(x - e)) / (2 * h))
-    return np.stack(cols, axis=-1)
 
 
 def assert_matches_fd(jac: np.ndarray, fd: np.ndarray) -> None:
