@@ -24,7 +24,9 @@ from typing import Any
 import numpy as np
 import pytest
 
+from ftaic.diagnosis import streaming
 from ftaic.diagnosis.calibration import calibrate, calibration_for
+from ftaic.diagnosis.streaming import StreamSummary
 from ftaic.fast.driver import run_batch_fast
 from ftaic.scenario import Scenario, load_scenario, scenario_from_dict
 from ftaic.sim.build import RunSetup, build_run
@@ -86,6 +88,19 @@ def assert_close(name: str, ref: Any, fast: Any, tol: float, relative: bool = Fa
     return worst
 
 
+def assert_stream_equal(r: StreamSummary, f: StreamSummary, tol: float) -> None:
+    """Two run summaries agree: every count and first-alarm step exactly, maxima to tol."""
+    assert (r.split, r.tests) == (f.split, f.tests)
+    np.testing.assert_array_equal(r.sweep, f.sweep)
+    exact = np.ones(r.values.shape[-1], dtype=bool)
+    exact[[streaming.MAX_PRE, streaming.MAX_POST]] = False
+    np.testing.assert_array_equal(r.values[..., exact], f.values[..., exact])
+    for col in (streaming.MAX_PRE, streaming.MAX_POST):
+        assert_close(
+            "stream max ratio (relative)", r.values[..., col], f.values[..., col], tol, True
+        )
+
+
 def assert_equivalent(
     ref: SimulationResult,
     fast: SimulationResult,
@@ -114,6 +129,8 @@ def assert_equivalent(
             if not np.array_equal(r, f):
                 where = tuple(int(i) for i in np.argwhere(r != f)[0])
                 raise AssertionError(f"{key}: alarms differ, first at (trial, step) {where}")
+        elif key == "fdi_stream":  # the streamed run summary: counts exact, maxima close
+            assert_stream_equal(r, f, stat_tol)
         elif key.startswith("residual"):  # monitor mode: the calibration residuals
             assert_close(key, r, f, ABS_TOL)
         else:  # d2_*, threshold_*, norm_*
@@ -570,6 +587,8 @@ def test_record_subset_returns_only_the_requested_arrays(record):
     for key, value in full.extra.items():
         if key == "events":
             assert list(fast.extra[key]) == list(value) == list(ref.extra[key])
+        elif key == "fdi_stream":
+            np.testing.assert_array_equal(fast.extra[key].values, value.values)
         else:
             np.testing.assert_array_equal(fast.extra[key], value, err_msg=key)
 
@@ -592,6 +611,8 @@ def test_two_workers_give_bit_identical_results():
     for key, value in one.extra.items():
         if key == "events":
             assert list(two.extra[key]) == list(value)
+        elif key == "fdi_stream":
+            np.testing.assert_array_equal(two.extra[key].values, value.values)
         else:
             np.testing.assert_array_equal(two.extra[key], value, err_msg=key)
     assert two.seeds == one.seeds
@@ -661,3 +682,66 @@ def test_uncalibrated_detector_raises_on_both_paths():
         run_batch(setup, [1])
     with pytest.raises(NotCalibratedError):
         run_batch_fast(setup, [1])
+
+
+# -- streamed summaries, segments and memory ------------------------------------------------
+
+
+@pytest.mark.parametrize("fault", ["encoder_freeze", "camera_bias", "dropout"])
+def test_streamed_summary_equals_the_per_step_record(fault):
+    setup = fdi_setup("time_varying", faults=FDI_FAULTS[fault])
+    full = run_batch_fast(setup, SEEDS_FDI, workers=1)
+    lean = run_batch_fast(setup, SEEDS_FDI, workers=1, record=(), fdi_steps=False)
+    assert not any(k.startswith(("alarm", "d2_", "norm_")) for k in lean.extra)
+    summary = lean.extra["fdi_stream"]
+    np.testing.assert_array_equal(summary.values, full.extra["fdi_stream"].values)
+    again = streaming.summary_from_steps(
+        full.extra, streaming.test_levels(setup.fdi), summary.split, summary.sweep
+    )
+    assert_stream_equal(again, summary, 1e-15)
+    # the columns mean what they say, counted here from the per-step arrays
+    alarm, split = full.extra["alarm"], summary.split
+    assert 0 < split < setup.n_steps
+    for b in range(len(SEEDS_FDI)):
+        hits = np.flatnonzero(alarm[b])
+        post = hits[hits >= split]
+        assert summary.first_alarm(post=True)[b] == (post[0] if post.size else -1)
+        assert summary.alarm_steps()[b] == np.count_nonzero(alarm[b, :split])
+        norm = full.extra["norm_controller"][b, :split]
+        counts = summary.sweep_counts("controller")[b]
+        assert list(counts) == [np.count_nonzero(norm > s) for s in summary.sweep]
+
+
+def test_segments_do_not_change_the_run(monkeypatch):
+    from ftaic.fast import driver
+
+    setup = fdi_setup("time_varying", faults=FDI_FAULTS["camera_bias"])
+    assert setup.n_steps > 1024
+    whole = run_batch_fast(setup, SEEDS_FDI, workers=1)
+    monkeypatch.setattr(driver, "SEGMENT", 1024)
+    pieces = run_batch_fast(setup, SEEDS_FDI, workers=1)
+    for name in TRAJECTORY:
+        np.testing.assert_array_equal(getattr(pieces, name), getattr(whole, name), err_msg=name)
+    np.testing.assert_array_equal(pieces.extra["alarm"], whole.extra["alarm"])
+    np.testing.assert_array_equal(
+        pieces.extra["fdi_stream"].values, whole.extra["fdi_stream"].values
+    )
+    assert list(pieces.extra["events"]) == list(whole.extra["events"])
+
+
+def test_memory_is_flat_in_run_length():
+    """Summaries only: the peak of NumPy's traced memory does not grow with the run."""
+    import tracemalloc
+
+    base = load_scenario(SCENARIOS / "paper_healthy.toml")
+    peaks = {}
+    for duration in (40.0, 160.0):
+        s = base.updated({"simulation": {"duration": duration}, "fdi": {"enabled": False}})
+        setup = build_run(s, free_energy=False)
+        run_batch_fast(setup, [1], workers=1, record=(), fdi_steps=False)  # warm
+        tracemalloc.start()
+        run_batch_fast(setup, [1, 2], workers=1, record=(), fdi_steps=False)
+        peaks[duration] = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+    # 4× the steps: only the result's time axis (K floats) may grow
+    assert peaks[160.0] <= peaks[40.0] + 8 * 120_000, peaks

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from ftaic.diagnosis.fdi import TEST_NAMES
+from ftaic.diagnosis.streaming import STREAM_SWEEP, split_step
 from ftaic.errors import ConfigError, NotCalibratedError
 from ftaic.gp import GPCameraModel, TabulatedGP
 from ftaic.inference import AIC, UAIC
@@ -27,16 +28,18 @@ from ftaic.sim.build import RunSetup
 from ftaic.sim.result import SimulationResult
 
 CHUNK = 64
+SEGMENT = 8 * BLOCK_ROWS  # steps per kernel call: noise is drawn a segment at a time
+MAX_EVENTS = 4096  # isolation events kept per run
 MODES = {"off": 0, "monitor": 1, "test": 2, "on": 3}
 INTEGRATORS = {"euler": 0, "semi_implicit": 1, "rk4": 2}
 TRAJ = ("q", "dq", "mu_q", "mu_dq", "u", "y_q", "y_dq")
 
 
-def _noise(seed, stream: int, K: int, D: int) -> np.ndarray:
-    """The rows the reference's BatchNormalStream hands out, for one trial."""
-    g = np.random.default_rng(child_seed(seed, stream))
-    blocks = -(-K // BLOCK_ROWS)
-    return np.concatenate([g.standard_normal((BLOCK_ROWS, D)) for _ in range(blocks)])[:K]
+def _blocks(g: np.random.Generator, rows: int, D: int) -> np.ndarray:
+    """The next ``rows`` rows the reference's BatchNormalStream hands out for one trial
+    (blocks of BLOCK_ROWS; ``rows`` is a multiple of it except at the run's end)."""
+    blocks = -(-rows // BLOCK_ROWS)
+    return np.concatenate([g.standard_normal((BLOCK_ROWS, D)) for _ in range(blocks)])[:rows]
 
 
 def supported(setup: RunSetup) -> str | None:
@@ -87,7 +90,7 @@ def _pack(setup: RunSetup, fdi_mode: str):
         ) + table
     sens = setup.sensors
     fdi = setup.fdi if fdi_mode != "off" else None
-    ci = np.zeros(20, dtype=np.int64)
+    ci = np.zeros(21, dtype=np.int64)
     cf = np.zeros(16)
     ci[0], ci[1] = setup.n_steps, s.simulation.control_delay_steps
     ci[2] = INTEGRATORS[s.simulation.integrator]
@@ -210,6 +213,28 @@ def _pack(setup: RunSetup, fdi_mode: str):
     )
 
 
+def _initial_state(setup: RunSetup, packed, B: int) -> tuple[np.ndarray, np.ndarray]:
+    """The kernel's trial state (see kernels.state_views) at k = 0, one row per trial."""
+    from ftaic.fast.kernels import SI_HELD, float_state_size
+
+    ci, f_int, ctrl, prec0 = packed[0], packed[4], packed[7], packed[8]
+    s = setup.scenario
+    n, m = setup.robot.n, setup.robot.task_dim
+    D, delay, nf = 2 * n + m, int(ci[1]), f_int.shape[0]
+    q0 = np.asarray(s.robot.q0, dtype=float)
+    dq0 = np.asarray(s.robot.dq0, dtype=float)
+    mu = np.concatenate([q0, np.zeros(n) if ci[5] == 1 else dq0])  # the AIC starts at rest
+    zeros = np.zeros(n)
+    head = [q0, dq0, mu, zeros, zeros, zeros, zeros, np.concatenate([q0, dq0])]
+    head += [np.concatenate([q0, dq0]), zeros, prec0, ctrl[11], ctrl[12]]
+    row = np.concatenate(head)
+    size = int(float_state_size(n, m, delay, nf))
+    sf = np.zeros((B, size))
+    sf[:, : row.size] = row
+    si = np.zeros((B, SI_HELD + max(nf, 1) + D), dtype=np.int64)
+    return sf, si
+
+
 def run_batch_fast(
     setup: RunSetup,
     seeds: Sequence[Any],
@@ -217,9 +242,16 @@ def run_batch_fast(
     fdi_mode: str = "on",
     record: Sequence[str] | None = None,
     workers: int | None = None,
+    fdi_steps: bool = True,
+    sweep: Sequence[float] = STREAM_SWEEP,
 ) -> SimulationResult:
     """The compiled twin of :func:`ftaic.sim.closed_loop.run_batch`; ``workers`` threads
-    (default: the machine's cores) run chunks of trials in parallel."""
+    (default: the machine's cores) run chunks of trials in parallel.
+
+    With ``record=()`` and ``fdi_steps=False`` nothing per step is kept: the detector's
+    summary (``extra["fdi_stream"]``, :class:`ftaic.diagnosis.streaming.StreamSummary`) is
+    streamed and memory stays flat in run length (noise is drawn segment by segment)."""
+    from ftaic.diagnosis.streaming import StreamSummary, empty_summary
     from ftaic.fast.kernels import run_batch_kernel
 
     workers = (os.cpu_count() or 1) if workers is None else workers
@@ -235,9 +267,16 @@ def run_batch_fast(
         )
     K, n, m = setup.n_steps, setup.robot.n, setup.robot.task_dim
     D, B = 2 * n + m, len(seeds)
+    packed = _pack(setup, fdi_mode)
     (ci, cf, rp, gp, f_int, f_flt, f_ch, ctrl, prec0, tests, test_on, test_static, test_level) = (
-        _pack(setup, fdi_mode)
+        packed
     )
+    split = split_step(setup)
+    ci = ci.copy()
+    ci[20] = split
+    sweep_arr = np.asarray(sweep, dtype=float)
+    model: tuple[Any, ...] = (ci, cf, rp, gp, setup.goals, setup.blocked, f_int, f_flt, f_ch)
+    model += (ctrl, tests, test_on, test_static, test_level, sweep_arr)
     start = time.perf_counter()
     keep = set(
         ("q", "dq", "mu_q", "mu_dq", "u", "F", "residual", "y_q", "y_dq", "y_v")
@@ -246,56 +285,34 @@ def run_batch_fast(
     )
     keep_traj = bool(keep & {"q", "dq", "mu_q", "mu_dq", "u", "y_q", "y_dq", "y_v"})
     Kt = K if keep_traj else 1
+    Kd = K if fdi_steps else 1
     out_traj = np.empty((B, 8, Kt, max(n, m)))
     out_F = np.empty((B, K if "F" in keep else 1))
     out_res = np.empty((B, K if "residual" in keep else 1, D))
-    out_fdi = np.full((B, 3, 4, K), np.nan)
-    out_alarm = np.zeros((B, K), dtype=np.bool_)
+    out_fdi = np.full((B, 3, 4, Kd), np.nan)
+    out_alarm = np.zeros((B, Kd), dtype=np.bool_)
     out_mon = np.full((B, 3, K if fdi_mode == "monitor" else 1, D), np.nan)
-    events = np.zeros((B, K if fdi_mode == "on" else 1, 3), dtype=np.int64)
-    n_events = np.zeros(B, dtype=np.int64)
-    q0 = np.asarray(s.robot.q0, dtype=float)
-    dq0 = np.asarray(s.robot.dq0, dtype=float)
+    events = np.zeros((B, min(K, MAX_EVENTS) if fdi_mode == "on" else 1, 3), dtype=np.int64)
+    summ = empty_summary(B, sweep_arr.size)
+    sf, si = _initial_state(setup, packed, B)
     has_extra = any(f.kind == "noise" for f in setup.sensors.faults)
     threads = max(1, min(workers, B))
 
     def chunk(sl: slice) -> None:
-        z = np.stack([_noise(sd, SENSOR_NOISE_STREAM, K, D) for sd in seeds[sl]])
-        if has_extra:
-            extra = np.stack([_noise(sd, FAULT_NOISE_STREAM, K, D) for sd in seeds[sl]])
-        else:
-            extra = np.zeros((z.shape[0], 1, D))
-        run_batch_kernel(
-            ci,
-            cf,
-            rp,
-            gp,
-            q0,
-            dq0,
-            setup.goals,
-            setup.blocked,
-            z,
-            extra,
-            f_int,
-            f_flt,
-            f_ch,
-            ctrl,
-            prec0,
-            tests,
-            test_on,
-            test_static,
-            test_level,
-            out_traj[sl],
-            out_F[sl],
-            out_res[sl],
-            out_fdi[sl],
-            out_alarm[sl],
-            out_mon[sl],
-            events[sl],
-            n_events[sl],
-        )
+        gens = [np.random.default_rng(child_seed(sd, SENSOR_NOISE_STREAM)) for sd in seeds[sl]]
+        fgens = [np.random.default_rng(child_seed(sd, FAULT_NOISE_STREAM)) for sd in seeds[sl]]
+        out = tuple(a[sl] for a in (out_traj, out_F, out_res, out_fdi, out_alarm, out_mon))
+        out = out + (events[sl],)
+        for k0 in range(0, K, SEGMENT):
+            k1 = min(k0 + SEGMENT, K)
+            z = np.stack([_blocks(g, k1 - k0, D) for g in gens])
+            if has_extra:
+                extra = np.stack([_blocks(g, k1 - k0, D) for g in fgens])
+            else:
+                extra = np.zeros((z.shape[0], 1, D))
+            run_batch_kernel(model, k0, k1, sf[sl], si[sl], z, extra, out, summ[sl])
 
-    # chunks of at most CHUNK trials bound the pre-drawn noise (K × D floats per trial)
+    # chunks of at most CHUNK trials bound the noise of one segment (CHUNK × SEGMENT × D)
     size = max(1, min(CHUNK, -(-B // threads)))
     slices = [slice(i, min(i + size, B)) for i in range(0, B, size)]
     done = 0
@@ -312,6 +329,9 @@ def run_batch_fast(
                 if progress is not None:
                     progress(done, B)
     wall = time.perf_counter() - start
+    from ftaic.fast.kernels import SI_EVENTS
+
+    n_events = si[:, SI_EVENTS]
     arrays: dict[str, np.ndarray] = {}
     empty = np.empty((B, 0, n))
     for i, name in enumerate(TRAJ):
@@ -330,23 +350,32 @@ def run_batch_fast(
             extra_out["residual_c"] = out_mon[:, 0, :, :nc].copy()
         else:
             names = list(fdi.tests) or ["controller"]
-            for name in names:
-                t = TEST_NAMES.index(name)
-                extra_out[f"d2_{name}"] = out_fdi[:, t, 0].copy()
-                extra_out[f"threshold_{name}"] = out_fdi[:, t, 1].copy()
-                extra_out[f"norm_{name}"] = out_fdi[:, t, 2].copy()
-                extra_out[f"alarm_{name}"] = out_fdi[:, t, 3] == 1.0
-            extra_out["alarm"] = out_alarm
+            if fdi_steps:
+                for name in names:
+                    t = TEST_NAMES.index(name)
+                    extra_out[f"d2_{name}"] = out_fdi[:, t, 0].copy()
+                    extra_out[f"threshold_{name}"] = out_fdi[:, t, 1].copy()
+                    extra_out[f"norm_{name}"] = out_fdi[:, t, 2].copy()
+                    extra_out[f"alarm_{name}"] = out_fdi[:, t, 3] == 1.0
+                extra_out["alarm"] = out_alarm
+            extra_out["fdi_stream"] = StreamSummary(summ, split, sweep_arr, tuple(names))
             if fdi_mode == "on":
+                if int(n_events.max(initial=0)) > events.shape[1]:
+                    raise RuntimeError(
+                        f"more than {events.shape[1]} isolation events in one run; "
+                        "raise ftaic.fast.driver.MAX_EVENTS"
+                    )
                 ev = np.array([None] * B, dtype=object)
                 for b in range(B):
                     ev[b] = [tuple(int(x) for x in row) for row in events[b, : n_events[b]]]
                 extra_out["events"] = ev
     from ftaic.sim.closed_loop import _seed_id
 
+    goal = np.broadcast_to(setup.goals, (B, K, n))
     return SimulationResult(
         t=np.arange(K, dtype=float) * s.simulation.dt,
-        goal=np.broadcast_to(setup.goals, (B, K, n)).copy(),
+        # without trajectories nothing per step and trial is kept: one shared, read-only view
+        goal=goal if not keep_traj else goal.copy(),
         seeds=tuple(_seed_id(x) for x in seeds),
         scenario_name=s.name,
         controller=setup.controller.kind,

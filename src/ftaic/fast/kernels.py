@@ -2,6 +2,12 @@
 
 Codes (ints) stand for the reference's strings; see :mod:`ftaic.fast.driver` for the packing.
 Loops accumulate in the reference's order where it matters for round-off.
+
+The hot loop allocates nothing: every helper writes into buffers the trial allocates once
+(``*_into``), and the arm's 2 × 2 algebra works on scalars (numba's small heap arrays cost
+~40 ns each, which was most of a step). A trial runs in segments of steps whose state lives in
+one float and one int vector, so the driver can feed noise segment by segment and memory stays
+flat in run length.
 """
 
 from __future__ import annotations
@@ -12,205 +18,147 @@ import numpy as np
 from numba import njit
 
 NAN = np.nan
+BIG = 1.7976931348623157e308  # np.nan_to_num's replacement for +inf
 
-# -- robot: planar 2-DOF (ftaic.robots.planar2dof) -------------------------------------
+# -- robot: planar 2-DOF (ftaic.robots.planar2dof), on scalars -------------------------
 # rp = [I1z, I2z, m1, m2, L1, L2, Lg1, Lg2, g, d1, d2]
 
 
 @njit(cache=True)
-def mass_matrix(rp, q):
-    c2 = math.cos(q[1])
-    I1z, I2z, m1, m2, L1, Lg1, Lg2 = rp[0], rp[1], rp[2], rp[3], rp[4], rp[6], rp[7]
-    M = np.empty((2, 2))
-    M[0, 0] = I1z + I2z + Lg1**2 * m1 + m2 * (L1**2 + Lg2**2 + 2 * L1 * Lg2 * c2)
-    M[0, 1] = I2z + m2 * (Lg2**2 + L1 * Lg2 * c2)
-    M[1, 0] = M[0, 1]
-    M[1, 1] = I2z + Lg2**2 * m2
-    return M
-
-
-@njit(cache=True)
-def bias_torque(rp, q, dq):
-    """C(q, q̇) q̇ + D q̇ + G(q) (Robot.bias_torque)."""
-    h = rp[4] * rp[7] * rp[3] * math.sin(q[1])
-    c00, c01, c10 = -h * dq[1], -h * (dq[0] + dq[1]), h * dq[0]
-    cdq0 = c00 * dq[0] + c01 * dq[1]
-    cdq1 = c10 * dq[0] + 0.0 * dq[1]
-    ddq0 = rp[9] * dq[0] + 0.0 * dq[1]
-    ddq1 = 0.0 * dq[0] + rp[10] * dq[1]
-    c1, c12 = math.cos(q[0]), math.cos(q[0] + q[1])
+def gravity_torque2(rp, q0, q1):
+    """G(q) (Planar2DOF.gravity)."""
+    c1, c12 = math.cos(q0), math.cos(q0 + q1)
     g0 = rp[8] * (rp[2] * rp[6] * c1 + rp[3] * (rp[7] * c12 + rp[4] * c1))
     g1 = rp[8] * (rp[3] * rp[7] * c12)
-    out = np.empty(2)
-    out[0] = cdq0 + ddq0 + g0
-    out[1] = cdq1 + ddq1 + g1
-    return out
+    return g0, g1
 
 
 @njit(cache=True)
-def gravity_torque(rp, q):
-    c1, c12 = math.cos(q[0]), math.cos(q[0] + q[1])
-    out = np.empty(2)
-    out[0] = rp[8] * (rp[2] * rp[6] * c1 + rp[3] * (rp[7] * c12 + rp[4] * c1))
-    out[1] = rp[8] * (rp[3] * rp[7] * c12)
-    return out
+def forward_dynamics2(rp, q0, q1, dq0, dq1, u0, u1):
+    """q̈ = M(q)⁻¹ (u − C(q, q̇) q̇ − D q̇ − G(q)) by Cholesky (Robot.forward_dynamics,
+    robots.base.cholesky_solve), in the reference's order of operations."""
+    c2 = math.cos(q1)
+    I1z, I2z, m1, m2, L1, Lg1, Lg2 = rp[0], rp[1], rp[2], rp[3], rp[4], rp[6], rp[7]
+    M00 = I1z + I2z + Lg1**2 * m1 + m2 * (L1**2 + Lg2**2 + 2 * L1 * Lg2 * c2)
+    M01 = I2z + m2 * (Lg2**2 + L1 * Lg2 * c2)
+    M11 = I2z + Lg2**2 * m2
+    h = rp[4] * rp[7] * rp[3] * math.sin(q1)
+    c00, c01, c10 = -h * dq1, -h * (dq0 + dq1), h * dq0
+    cdq0 = c00 * dq0 + c01 * dq1
+    cdq1 = c10 * dq0 + 0.0 * dq1
+    ddq0 = rp[9] * dq0 + 0.0 * dq1
+    ddq1 = 0.0 * dq0 + rp[10] * dq1
+    g0, g1 = gravity_torque2(rp, q0, q1)
+    b0 = u0 - (cdq0 + ddq0 + g0)
+    b1 = u1 - (cdq1 + ddq1 + g1)
+    L00 = math.sqrt(M00)
+    L10 = M01 / L00
+    L11 = math.sqrt(M11 - L10 * L10)
+    y0 = (b0 - 0.0) / L00
+    y1 = (b1 - L10 * y0) / L11
+    x1 = (y1 - 0.0) / L11
+    x0 = (y0 - L10 * x1) / L00
+    return x0, x1
 
 
 @njit(cache=True)
-def cholesky_solve(M, b):
-    """M x = b for SPD M by Cholesky (robots.base.cholesky_solve)."""
-    n = b.shape[0]
-    L = np.zeros((n, n))
-    for j in range(n):
-        s = M[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        L[j, j] = math.sqrt(s)
-        for i in range(j + 1, n):
-            s = M[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            L[i, j] = s / L[j, j]
-    y = np.empty(n)
-    for i in range(n):
-        acc = 0.0
-        for j in range(i):
-            acc += L[i, j] * y[j]
-        y[i] = (b[i] - acc) / L[i, i]
-    x = np.empty(n)
-    for i in range(n - 1, -1, -1):
-        acc = 0.0
-        for j in range(i + 1, n):
-            acc += L[j, i] * x[j]
-        x[i] = (y[i] - acc) / L[i, i]
-    return x
-
-
-@njit(cache=True)
-def forward_dynamics(rp, q, dq, u):
-    return cholesky_solve(mass_matrix(rp, q), u - bias_torque(rp, q, dq))
-
-
-@njit(cache=True)
-def integrate(code, rp, q, dq, u, dt):
-    """euler (0), semi_implicit (1), rk4 (2): robots.integrators."""
+def integrate_into(code, rp, q, dq, u, dt, q_out, dq_out):
+    """euler (0), semi_implicit (1), rk4 (2): robots.integrators; q_out/dq_out may be q/dq."""
+    q0, q1, v0, v1, u0, u1 = q[0], q[1], dq[0], dq[1], u[0], u[1]
     if code == 0:
-        ddq = forward_dynamics(rp, q, dq, u)
-        return q + dt * dq, dq + dt * ddq
+        a0, a1 = forward_dynamics2(rp, q0, q1, v0, v1, u0, u1)
+        q_out[0], q_out[1] = q0 + dt * v0, q1 + dt * v1
+        dq_out[0], dq_out[1] = v0 + dt * a0, v1 + dt * a1
+        return
     if code == 1:
-        dq_next = dq + dt * forward_dynamics(rp, q, dq, u)
-        return q + dt * dq_next, dq_next
-    k1q, k1v = dq, forward_dynamics(rp, q, dq, u)
-    k2q = dq + 0.5 * dt * k1v
-    k2v = forward_dynamics(rp, q + 0.5 * dt * k1q, k2q, u)
-    k3q = dq + 0.5 * dt * k2v
-    k3v = forward_dynamics(rp, q + 0.5 * dt * k2q, k3q, u)
-    k4q = dq + dt * k3v
-    k4v = forward_dynamics(rp, q + dt * k3q, k4q, u)
-    q_next = q + dt / 6.0 * (k1q + 2 * k2q + 2 * k3q + k4q)
-    dq_next = dq + dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
-    return q_next, dq_next
+        a0, a1 = forward_dynamics2(rp, q0, q1, v0, v1, u0, u1)
+        n0, n1 = v0 + dt * a0, v1 + dt * a1
+        q_out[0], q_out[1] = q0 + dt * n0, q1 + dt * n1
+        dq_out[0], dq_out[1] = n0, n1
+        return
+    h = 0.5 * dt
+    k1q0, k1q1 = v0, v1
+    k1v0, k1v1 = forward_dynamics2(rp, q0, q1, v0, v1, u0, u1)
+    k2q0, k2q1 = v0 + h * k1v0, v1 + h * k1v1
+    k2v0, k2v1 = forward_dynamics2(rp, q0 + h * k1q0, q1 + h * k1q1, k2q0, k2q1, u0, u1)
+    k3q0, k3q1 = v0 + h * k2v0, v1 + h * k2v1
+    k3v0, k3v1 = forward_dynamics2(rp, q0 + h * k2q0, q1 + h * k2q1, k3q0, k3q1, u0, u1)
+    k4q0, k4q1 = v0 + dt * k3v0, v1 + dt * k3v1
+    k4v0, k4v1 = forward_dynamics2(rp, q0 + dt * k3q0, q1 + dt * k3q1, k4q0, k4q1, u0, u1)
+    w = dt / 6.0
+    q_out[0] = q0 + w * (k1q0 + 2 * k2q0 + 2 * k3q0 + k4q0)
+    q_out[1] = q1 + w * (k1q1 + 2 * k2q1 + 2 * k3q1 + k4q1)
+    dq_out[0] = v0 + w * (k1v0 + 2 * k2v0 + 2 * k3v0 + k4v0)
+    dq_out[1] = v1 + w * (k1v1 + 2 * k2v1 + 2 * k3v1 + k4v1)
 
 
 # -- camera: distortion, exact map, GP (sensors.camera, gp) ------------------------------
 
 
 @njit(cache=True)
-def end_effector(rp, q):
-    p = np.empty(2)
-    p[0] = rp[4] * math.cos(q[0]) + rp[5] * math.cos(q[0] + q[1])
-    p[1] = rp[4] * math.sin(q[0]) + rp[5] * math.sin(q[0] + q[1])
-    return p
-
-
-@njit(cache=True)
-def end_effector_jacobian(rp, q):
+def exact_camera_into(rp, dist, q, want_jac, g, J):
+    """y_v = p (1 + K1 r² + K2 r⁴ + K3 r⁶) of the end effector p(q) (DistortedCamera)."""
     s1, c1 = math.sin(q[0]), math.cos(q[0])
     s12, c12 = math.sin(q[0] + q[1]), math.cos(q[0] + q[1])
-    J = np.empty((2, 2))
-    J[0, 0] = -rp[4] * s1 - rp[5] * s12
-    J[0, 1] = -rp[5] * s12
-    J[1, 0] = rp[4] * c1 + rp[5] * c12
-    J[1, 1] = rp[5] * c12
-    return J
+    p0 = rp[4] * c1 + rp[5] * c12
+    p1 = rp[4] * s1 + rp[5] * s12
+    r2 = p0 * p0 + p1 * p1
+    scale = 1.0 + dist[0] * r2 + dist[1] * r2**2 + dist[2] * r2**3
+    g[0], g[1] = p0 * scale, p1 * scale
+    if not want_jac:
+        J[0, 0] = J[0, 1] = J[1, 0] = J[1, 1] = 0.0
+        return
+    ds = dist[0] + 2 * dist[1] * r2 + 3 * dist[2] * r2**2
+    d00 = scale + 2.0 * ds * (p0 * p0)
+    d01 = 0.0 + 2.0 * ds * (p0 * p1)
+    d10 = 0.0 + 2.0 * ds * (p1 * p0)
+    d11 = scale + 2.0 * ds * (p1 * p1)
+    f00, f01 = -rp[4] * s1 - rp[5] * s12, -rp[5] * s12
+    f10, f11 = rp[4] * c1 + rp[5] * c12, rp[5] * c12
+    J[0, 0] = d00 * f00 + d01 * f10
+    J[0, 1] = d00 * f01 + d01 * f11
+    J[1, 0] = d10 * f00 + d11 * f10
+    J[1, 1] = d10 * f01 + d11 * f11
 
 
 @njit(cache=True)
-def distort(p, k):
-    r2 = p[0] * p[0] + p[1] * p[1]
-    scale = 1.0 + k[0] * r2 + k[1] * r2**2 + k[2] * r2**3
-    return p * scale
-
-
-@njit(cache=True)
-def distort_jacobian(p, k):
-    r2 = p[0] * p[0] + p[1] * p[1]
-    scale = 1.0 + k[0] * r2 + k[1] * r2**2 + k[2] * r2**3
-    ds = k[0] + 2 * k[1] * r2 + 3 * k[2] * r2**2
-    J = np.empty((2, 2))
-    for i in range(2):
-        for j in range(2):
-            J[i, j] = (scale if i == j else 0.0) + 2.0 * ds * (p[i] * p[j])
-    return J
-
-
-@njit(cache=True)
-def exact_camera(rp, dist, q, want_jac):
-    p = end_effector(rp, q)
-    g = distort(p, dist)
-    J = np.zeros((2, 2))
-    if want_jac:
-        Jd = distort_jacobian(p, dist)
-        Jf = end_effector_jacobian(rp, q)
-        for i in range(2):
-            for j in range(2):
-                J[i, j] = Jd[i, 0] * Jf[0, j] + Jd[i, 1] * Jf[1, j]
-    return g, J
-
-
-@njit(cache=True)
-def gp_camera(X, alpha, alpha_x, theta, signal_var, y_mean, y_scale, q, want_jac):
-    """GPCameraModel.mean / mean_and_jacobian: k_i = σ_f² exp(−½ Σ_j θ_j (q_j − X_ij)²)."""
+def gp_camera_into(X, alpha, alpha_x, theta, signal_var, y_mean, y_scale, q, want_jac, g, J, k):
+    """GPCameraModel.mean / mean_and_jacobian: k_i = σ_f² exp(−½ Σ_j θ_j (q_j − X_ij)²),
+    g = ȳ + s kᵀα, ∂g/∂q_j = −s θ_j (q_j kᵀα − kᵀα_x,j); ``k`` is an N-buffer."""
     N, n = X.shape
     m = alpha.shape[1]
-    k = np.empty(N)
     for i in range(N):
         quad = 0.0
         for j in range(n):
             d = q[j] - X[i, j]
             quad += theta[j] * d * d
         k[i] = signal_var * math.exp(-0.5 * quad)
-    g = np.empty(m)
-    J = np.zeros((m, n))
-    w = np.empty(N)
     for o in range(m):
-        for i in range(N):
-            w[i] = k[i] * alpha[i, o]
         ka = 0.0  # sequential; NumPy sums pairwise and its exp differs by an ulp: ~1e-12
         for i in range(N):
-            ka += w[i]
+            ka += k[i] * alpha[i, o]
         g[o] = y_mean[o] + y_scale[o] * ka
-        if want_jac:
-            for j in range(n):
-                for i in range(N):
-                    w[i] = k[i] * alpha_x[o, j, i]
+        for j in range(n):
+            if want_jac:
                 mom = 0.0
                 for i in range(N):
-                    mom += w[i]
+                    mom += k[i] * alpha_x[o, j, i]
                 J[o, j] = y_scale[o] * (-(q[j] * ka - mom) * theta[j])
-    return g, J
+            else:
+                J[o, j] = 0.0
 
 
 @njit(cache=True)
-def gp_table(low, step, nodes, q, want_jac):
-    """TabulatedGP.mean_and_jacobian inside the box (bicubic Hermite); ok=False outside."""
+def gp_table_into(low, step, nodes, q, want_jac, g, J):
+    """TabulatedGP.mean_and_jacobian inside the box (bicubic Hermite); False outside."""
     G = nodes.shape[0]
     m = nodes.shape[2]
-    g = np.zeros(m)
-    J = np.zeros((m, 2))
     u0, u1 = (q[0] - low[0]) / step[0], (q[1] - low[1]) / step[1]
     if not (0.0 <= u0 <= G - 1 and 0.0 <= u1 <= G - 1):
-        return g, J, False
+        return False
+    for o in range(m):
+        g[o] = 0.0
+        J[o, 0] = J[o, 1] = 0.0
     i, j = min(max(int(math.floor(u0)), 0), G - 2), min(max(int(math.floor(u1)), 0), G - 2)
     t, v = u0 - i, u1 - j
     hx, hy = step[0], step[1]
@@ -264,22 +212,23 @@ def gp_table(low, step, nodes, q, want_jac):
                         + fy * (h0x * d1y)
                         + fxy * (hx * h1x * d1y)
                     )
-    return g, J, True
+    return True
 
 
 @njit(cache=True)
-def camera_model(cam_code, rp, dist, gp, q, want_jac, m, n):
-    """The controller's observation model: 0 GP, 2 tabulated GP (exact GP outside its
-    box), 1 exact camera, −1 none (zeros)."""
+def camera_model_into(cam_code, rp, dist, gp, q, want_jac, g, J, k):
+    """The controller's observation model g(q) and ∂g/∂q: 0 GP, 2 tabulated GP (exact GP
+    outside its box), 1 exact camera, −1 none (zeros)."""
     if cam_code == 2:
-        g, J, ok = gp_table(gp[7], gp[8], gp[9], q, want_jac)
-        if ok:
-            return g, J
+        if gp_table_into(gp[7], gp[8], gp[9], q, want_jac, g, J):
+            return
     if cam_code == 0 or cam_code == 2:
-        return gp_camera(gp[0], gp[1], gp[2], gp[3], gp[4][0], gp[5], gp[6], q, want_jac)
-    if cam_code == 1:
-        return exact_camera(rp, dist, q, want_jac)
-    return np.zeros(m), np.zeros((m, n))
+        gp_camera_into(gp[0], gp[1], gp[2], gp[3], gp[4][0], gp[5], gp[6], q, want_jac, g, J, k)
+    elif cam_code == 1:
+        exact_camera_into(rp, dist, q, want_jac, g, J)
+    else:
+        g[:] = 0.0
+        J[:, :] = 0.0
 
 
 # -- sensors and faults (sensors.suite, sensors.faults) ---------------------------------
@@ -288,39 +237,21 @@ def camera_model(cam_code, rp, dist, gp, q, want_jac, m, n):
 
 
 @njit(cache=True)
-def read_sensors(
-    k,
-    q,
-    dq,
-    z,
-    extra,
-    sig,
-    cam_on,
-    cam_period,
-    rp,
-    dist,
-    f_int,
-    f_flt,
-    f_ch,
-    held,
-    held_set,
-    dt,
-    n,
-    m,
-):
-    D = 2 * n + m
-    clean = np.empty(D)
-    y = np.empty(D)
+def read_sensors_into(
+    k, q, dq, z, extra, sig, cam_on, cam_period, rp, dist, f_int, f_flt, f_ch, held, held_set,
+    dt, n, m, clean, y, g2, J2,
+):  # fmt: skip
+    """y_k = h(x_k) + noise, then the faults of SPEC §3 in order (SensorSuite.read)."""
     for j in range(n):
         clean[j] = q[j]
         clean[n + j] = dq[j]
         y[j] = q[j] + sig[0] * z[j]
         y[n + j] = dq[j] + sig[1] * z[n + j]
     if cam_on:
-        cv, _ = exact_camera(rp, dist, q, False)
+        exact_camera_into(rp, dist, q, False, g2, J2)
         for c in range(m):
-            clean[2 * n + c] = cv[c]
-            y[2 * n + c] = cv[c] + sig[2] * z[2 * n + c]
+            clean[2 * n + c] = g2[c]
+            y[2 * n + c] = g2[c] + sig[2] * z[2 * n + c]
     else:
         for c in range(m):
             clean[2 * n + c] = NAN
@@ -331,16 +262,16 @@ def read_sensors(
             continue
         base = 0 if sensor == 0 else (n if sensor == 1 else 2 * n)
         width = m if sensor == 2 else n
-        if kind == 0 and (not held_set[f] or k == k0):
+        if kind == 0 and (held_set[f] == 0 or k == k0):
             for c in range(width):
-                held[f, c] = y[base + c]
-            held_set[f] = True
+                held[f * max(n, m) + c] = y[base + c]
+            held_set[f] = 1
         for c in range(width):
             if not f_ch[f, c]:
                 continue
             i = base + c
             if kind == 0:
-                y[i] = held[f, c]
+                y[i] = held[f * max(n, m) + c]
             elif kind == 1:
                 y[i] += f_flt[f, 0]
             elif kind == 2:
@@ -354,75 +285,77 @@ def read_sensors(
     if cam_on and k % cam_period != 0:
         for c in range(m):
             y[2 * n + c] = NAN
-    return y
 
 
 # -- estimation and control (inference.*) -----------------------------------------------
 
 
 @njit(cache=True)
-def sensory_errors(y, mu_q, mu_dq, g, use_cam, n, m):
-    """(ε, present) stacked [yq, yq̇, yv]; missing channels 0 (inference.base.sensory_errors)."""
-    D = 2 * n + m
-    eps = np.zeros(D)
-    present = np.zeros(D, dtype=np.bool_)
+def sensory_errors_into(y, mu, g, use_cam, n, m, eps, present):
+    """ε = y − [μ_q, μ_q̇, g(μ_q)] and the present mask; missing channels give 0
+    (inference.base.sensory_errors)."""
     for j in range(n):
+        eps[j] = 0.0
+        eps[n + j] = 0.0
+        present[j] = False
+        present[n + j] = False
         if np.isfinite(y[j]):
-            eps[j] = y[j] - mu_q[j]
+            eps[j] = y[j] - mu[j]
             present[j] = True
         if np.isfinite(y[n + j]):
-            eps[n + j] = y[n + j] - mu_dq[j]
+            eps[n + j] = y[n + j] - mu[n + j]
             present[n + j] = True
-    if use_cam:
-        for c in range(m):
-            if np.isfinite(y[2 * n + c]):
-                eps[2 * n + c] = y[2 * n + c] - g[c]
-                present[2 * n + c] = True
-    return eps, present
+    for c in range(m):
+        eps[2 * n + c] = 0.0
+        present[2 * n + c] = False
+        if use_cam and np.isfinite(y[2 * n + c]):
+            eps[2 * n + c] = y[2 * n + c] - g[c]
+            present[2 * n + c] = True
 
 
 @njit(cache=True)
-def predict(pred_code, integ, rp, mu, u_applied, dt, n):
-    """Eq. (12) constant velocity (0), or one model step with the applied torque (1)."""
+def predict_into(pred_code, integ, rp, mu, u_applied, dt, n, out):
+    """Eq. (12) constant velocity x̂ = [μ_q + Δt μ_q̇, μ_q̇] (0), or one model step with the
+    applied torque (1)."""
     if pred_code == 1:
-        q1, dq1 = integrate(integ, rp, mu[:n], mu[n:], u_applied, dt)
-        out = np.empty(2 * n)
-        out[:n] = q1
-        out[n:] = dq1
-        return out
-    out = np.empty(2 * n)
+        integrate_into(integ, rp, mu[:n], mu[n:], u_applied, dt, out[:n], out[n:])
+        return
     for j in range(n):
         out[j] = mu[j] + dt * mu[n + j]
         out[n + j] = mu[n + j]
-    return out
 
 
 @njit(cache=True)
-def belief_update(
-    start, x_hat, eps, J, y, prec, prec_x, kappa, dt, steps, cam_code, rp, dist, gp, use_cam, n, m
-):
-    """Eq. (15): ``steps`` gradient steps from ``start`` (inference.estimator.update)."""
-    mu = start.copy()
-    e, Jv = eps, J
+def belief_update_into(
+    start, x_hat, eps, J, y, prec, prec_x, kappa, dt, steps, cam_code, rp, dist, gp, use_cam,
+    n, m, mu, w_new, w_g, w_J, w_e, w_p, w_k,
+):  # fmt: skip
+    """Eq. (15): ``steps`` gradient steps μ ← μ − Δt κ_μ ∂F/∂μ from ``start`` into ``mu``
+    (inference.estimator.update); ∂F/∂μ_q = −P_q ε_q − Jᵀ P_v ε_v + P_x (μ_q − x̂_q),
+    ∂F/∂μ_q̇ = −P_q̇ ε_q̇ + P_x (μ_q̇ − x̂_q̇). ``start`` may be ``mu``."""
+    for i in range(2 * n):
+        mu[i] = start[i]
     for it in range(steps):
+        e, Jv = eps, J
         if it > 0:
-            g, Jv = camera_model(cam_code, rp, dist, gp, mu[:n], True, m, n)
-            e, _ = sensory_errors(y, mu[:n], mu[n:], g, use_cam, n, m)
-        new = np.empty(2 * n)
+            camera_model_into(cam_code, rp, dist, gp, mu[:n], True, w_g, w_J, w_k)
+            sensory_errors_into(y, mu, w_g, use_cam, n, m, w_e, w_p)
+            e, Jv = w_e, w_J
         for i in range(n):
             cam = 0.0
             for o in range(m):
                 cam += Jv[o, i] * (prec[2 * n + o] * e[2 * n + o])
             gq = -prec[i] * e[i] - cam + prec_x[i] * (mu[i] - x_hat[i])
             gdq = -prec[n + i] * e[n + i] + prec_x[n + i] * (mu[n + i] - x_hat[n + i])
-            new[i] = mu[i] - dt * kappa * gq
-            new[n + i] = mu[n + i] - dt * kappa * gdq
-        mu = new
-    return mu
+            w_new[i] = mu[i] - dt * kappa * gq
+            w_new[n + i] = mu[n + i] - dt * kappa * gdq
+        for i in range(2 * n):
+            mu[i] = w_new[i]
 
 
 @njit(cache=True)
 def log_det(prec, present):
+    """−½ Σ log P over present channels with P > 0 (free_energy's log-determinant term)."""
     s = 0.0
     for i in range(prec.shape[0]):
         if prec[i] > 0 and present[i]:
@@ -431,7 +364,17 @@ def log_det(prec, present):
 
 
 @njit(cache=True)
+def log_det_all(prec):
+    s = 0.0
+    for i in range(prec.shape[0]):
+        if prec[i] > 0:
+            s += math.log(prec[i])
+    return -0.5 * s
+
+
+@njit(cache=True)
 def quad(prec, e):
+    """½ Σ P e² (free_energy's quadratic term)."""
     s = 0.0
     for i in range(e.shape[0]):
         s += prec[i] * e[i] * e[i]
@@ -439,46 +382,76 @@ def quad(prec, e):
 
 
 @njit(cache=True)
-def matvec(A, x):
-    r, c = A.shape
-    out = np.empty(r)
-    for i in range(r):
-        s = 0.0
-        for j in range(c):
-            s += A[i, j] * x[j]
-        out[i] = s
-    return out
+def quad_diff(prec, a, b):
+    """½ Σ P (a − b)²."""
+    s = 0.0
+    for i in range(a.shape[0]):
+        e = a[i] - b[i]
+        s += prec[i] * e * e
+    return 0.5 * s
+
+
+@njit(cache=True)
+def uaic_action_into(ci, cf, rp, ctrl, mu, mu_u, iota, goal, u_new, f_star):
+    """ι ← clamp(ι + Δt (μ_d − μ_q)), f* = K_p (μ_d − μ_q) + K_d (−μ_q̇) + K_i ι (Eq. 16–17,
+    UAIC.goal_steering), then μ_u (Eq. 15, UAIC.action): the precision-weighted mean of f* and
+    the action prior when κ_u = ∞, else one descent step. ``iota`` is updated in place."""
+    n = goal.shape[0]
+    dt, kappa_u = cf[0], cf[5]
+    prec_u, kp, kd, ki, i_max = ctrl[1], ctrl[2], ctrl[3], ctrl[4], ctrl[5]
+    ap_prec, ap_u = ctrl[6], ctrl[7]
+    for j in range(n):
+        v = min(iota[j] + dt * (goal[j] - mu[j]), i_max[j])
+        if ci[9] == 0:  # symmetric clamp
+            v = max(v, -i_max[j])
+        iota[j] = v
+    for i in range(n):
+        sp = 0.0
+        sd = 0.0
+        si = 0.0
+        for j in range(n):
+            sp += kp[i, j] * (goal[j] - mu[j])
+        for j in range(n):
+            sd += kd[i, j] * (-mu[n + j])
+        for j in range(n):
+            si += ki[i, j] * iota[j]
+        f_star[i] = sp + sd + si
+    prior_kind = ci[10]
+    g0, g1 = 0.0, 0.0
+    if prior_kind == 1:
+        g0, g1 = gravity_torque2(rp, goal[0], goal[1])
+    for i in range(n):
+        u_ff = 0.0
+        if prior_kind == 1:
+            u_ff = g0 if i == 0 else g1
+        elif prior_kind == 0:
+            u_ff = ap_u[i]
+        if np.isinf(kappa_u):
+            if prior_kind < 0:
+                u_new[i] = f_star[i]
+            else:
+                u_new[i] = (prec_u[i] * f_star[i] + ap_prec[i] * u_ff) / (prec_u[i] + ap_prec[i])
+        else:
+            grad = prec_u[i] * (mu_u[i] - f_star[i])
+            if prior_kind >= 0:
+                grad = grad + ap_prec[i] * (mu_u[i] - u_ff)
+            u_new[i] = mu_u[i] - dt * kappa_u * grad
 
 
 # -- diagnosis (diagnosis.residual_test, isolation, fdi) --------------------------------
 
 
 @njit(cache=True)
-def chol_lower(C):
-    d = C.shape[0]
-    L = np.zeros((d, d))
-    for j in range(d):
-        s = C[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        L[j, j] = math.sqrt(s)
-        for i in range(j + 1, d):
-            s = C[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            L[i, j] = s / L[j, j]
-    return L
-
-
-@njit(cache=True)
-def evaluate_test(
-    k, residual, excluded, chans, mean, cov, W, sd, ok, static, alpha, literal, level
-):
-    """ResidualTest.evaluate for one trial: (d2, n_r, threshold, normalized, alarm, z)."""
+def evaluate_test_into(
+    k, residual, excluded, chans, mean, cov, W, sd, ok, static, alpha, literal, level,
+    r, present, idx, C, L, zz, z,
+):  # fmt: skip
+    """ResidualTest.evaluate for one trial: d² = (r − r̄)ᵀ C⁻¹ (r − r̄) on the present,
+    non-excluded channels, the Chebyshev threshold n_r/α (× level; squared for the literal
+    form) and the per-channel z-scores in ``z``. Returns (d2, n_r, threshold, normalized,
+    alarm)."""
     d = chans.shape[0]
     i = 0 if static else k
-    r = np.empty(d)
-    present = np.zeros(d, dtype=np.bool_)
     nr = 0
     for c in range(d):
         r[c] = residual[chans[c]]
@@ -494,13 +467,11 @@ def evaluate_test(
                 s += W[i, a, b] * (r[b] - mean[i, b])
             d2 += s * s
     elif nr > 0:
-        idx = np.empty(nr, dtype=np.int64)
         t = 0
         for c in range(d):
             if present[c]:
                 idx[t] = c
                 t += 1
-        C = np.empty((nr, nr))
         tr = 0.0
         for a in range(nr):
             tr += cov[i, idx[a], idx[a]]
@@ -508,8 +479,16 @@ def evaluate_test(
             for b in range(nr):
                 C[a, b] = 0.5 * (cov[i, idx[a], idx[b]] + cov[i, idx[b], idx[a]])
             C[a, a] += 1e-12 * (tr / nr) + 1e-300
-        L = chol_lower(C)
-        zz = np.empty(nr)
+        for j in range(nr):  # Cholesky C = L Lᵀ
+            s = C[j, j]
+            for kk in range(j):
+                s -= L[j, kk] * L[j, kk]
+            L[j, j] = math.sqrt(s)
+            for a in range(j + 1, nr):
+                s = C[a, j]
+                for kk in range(j):
+                    s -= L[a, kk] * L[j, kk]
+                L[a, j] = s / L[j, j]
         d2 = 0.0
         for a in range(nr):
             acc = 0.0
@@ -525,28 +504,29 @@ def evaluate_test(
         threshold = bound * level
         normalized = d2 / bound
     alarm = (normalized if np.isfinite(normalized) else 0.0) > level
-    z = np.zeros(d)
     for c in range(d):
+        z[c] = 0.0
         if present[c]:
             v = (r[c] - mean[i, c]) / sd[i, c]
             if np.isnan(v):
                 v = 0.0
             elif np.isinf(v):  # as np.nan_to_num
-                v = 1.7976931348623157e308 if v > 0 else -1.7976931348623157e308
+                v = BIG if v > 0 else -BIG
             z[c] = v
-    return d2, nr, threshold, normalized, alarm, z
+    return d2, nr, threshold, normalized, alarm
 
 
 @njit(cache=True)
-def dominant_channel(z, dominance):
+def dominant_channel(z, width, dominance):
+    """The channel whose |z| is ≥ ``dominance`` × every other's, else −1 (isolation)."""
     best = 0
-    for c in range(1, z.shape[0]):
+    for c in range(1, width):
         if abs(z[c]) > abs(z[best]):
             best = c
-    if z.shape[0] == 1:
+    if width == 1:
         return best
     second = -np.inf
-    for c in range(z.shape[0]):
+    for c in range(width):
         if c != best and abs(z[c]) > second:
             second = abs(z[c])
     return best if abs(z[best]) >= dominance * second else -1
@@ -554,6 +534,7 @@ def dominant_channel(z, dominance):
 
 @njit(cache=True)
 def zero_channel(prec, sensor, channel, n, m):
+    """Recovery: P of the channel (or of the whole sensor, channel −1) ← 0."""
     base = 0 if sensor == 0 else (n if sensor == 1 else 2 * n)
     width = m if sensor == 2 else n
     if channel < 0:
@@ -563,44 +544,89 @@ def zero_channel(prec, sensor, channel, n, m):
         prec[base + channel] = 0.0
 
 
+# -- trial state (the driver allocates and initialises it; see driver._initial_state) -----
+# float state: q, dq, mu (2n), mu_pp, mu_u, u_aic, iota, mu_p (2n), mu_v (2n), u_prev,
+# prec (D), fp_prec (D), fv_prec (D), u_hist ((delay+1) n), commands ((delay+1) n),
+# held (nf · max(n, m)); int state: excl_count, refractory_until, n_events, held_set (nf),
+# excluded (D)
+SI_EXCL, SI_REFR, SI_EVENTS, SI_HELD = 0, 1, 2, 3
+
+
 @njit(cache=True)
-def uaic_action(ci, cf, rp, ctrl, mu, mu_u, iota, goal):
-    """ι update, f* = PID on the beliefs and μ_u, Eq. (15)–(17) (UAIC.goal_steering and
-    UAIC.action); ``iota`` is updated in place. Returns (μ_u, f*)."""
-    n = goal.shape[0]
-    dt, kappa_u = cf[0], cf[5]
-    prec_u, kp, kd, ki, i_max = ctrl[1], ctrl[2], ctrl[3], ctrl[4], ctrl[5]
-    ap_prec, ap_u = ctrl[6], ctrl[7]
-    err = goal - mu[:n]
-    for j in range(n):
-        v = min(iota[j] + dt * err[j], i_max[j])
-        if ci[9] == 0:  # symmetric clamp
-            v = max(v, -i_max[j])
-        iota[j] = v
-    f_star = matvec(kp, err) + matvec(kd, -mu[n:]) + matvec(ki, iota)
-    prior_kind = ci[10]
-    u_ff = np.zeros(n)
-    if prior_kind == 1:
-        u_ff = gravity_torque(rp, goal)
-    elif prior_kind == 0:
-        u_ff = ap_u.copy()
-    if np.isinf(kappa_u):
-        if prior_kind < 0:
-            return f_star, f_star
-        return (prec_u * f_star + ap_prec * u_ff) / (prec_u + ap_prec), f_star
-    grad = prec_u * (mu_u - f_star)
-    if prior_kind >= 0:
-        grad = grad + ap_prec * (mu_u - u_ff)
-    return mu_u - dt * kappa_u * grad, f_star
+def float_state_size(n, m, delay, nf):
+    D = 2 * n + m
+    return 13 * n + 3 * D + 2 * (delay + 1) * n + max(nf, 1) * max(n, m)
 
 
-# -- one trial of the closed loop (sim.closed_loop.run_batch, SPEC §13) ----------------
+@njit(cache=True)
+def state_views(sf, n, m, delay, nf):
+    """Views of the float state: the 13 vectors, u_hist, commands and the held values."""
+    D = 2 * n + m
+    o = np.cumsum(np.array([0, n, n, 2 * n, n, n, n, n, 2 * n, 2 * n, n, D, D, D]))
+    vec = (
+        sf[o[0] : o[1]],
+        sf[o[1] : o[2]],
+        sf[o[2] : o[3]],
+        sf[o[3] : o[4]],
+        sf[o[4] : o[5]],
+        sf[o[5] : o[6]],
+        sf[o[6] : o[7]],
+        sf[o[7] : o[8]],
+        sf[o[8] : o[9]],
+        sf[o[9] : o[10]],
+        sf[o[10] : o[11]],
+        sf[o[11] : o[12]],
+        sf[o[12] : o[13]],
+    )
+    e, h = o[13], (delay + 1) * n
+    u_hist = sf[e : e + h].reshape((delay + 1, n))
+    commands = sf[e + h : e + 2 * h].reshape((delay + 1, n))
+    return vec, u_hist, commands, sf[e + 2 * h :]
+
+
+# -- streamed FDI summary (diagnosis.streaming.stream_summary) --------------------------
+# rows: tests 0-2 and 3 = the detector's alarm; columns: see ftaic.diagnosis.streaming
+SUM_FIRST, SUM_FIRST_POST, SUM_N_PRE, SUM_N_POST, SUM_T_PRE, SUM_T_POST = 0, 1, 2, 3, 4, 5
+SUM_MAX_PRE, SUM_MAX_POST, SUM_SWEEP = 6, 7, 8
+
+
+@njit(cache=True)
+def stream_step(summ, row, k, split, alarm, ratio, raw, sweep):
+    """Fold one step's alarm, ratio (statistic / its alarm level) and raw normalised
+    statistic into ``summ[row]``; steps before ``split`` count as healthy."""
+    post = k >= split
+    if not np.isfinite(ratio):
+        return
+    if alarm:
+        if summ[row, SUM_FIRST] < 0:
+            summ[row, SUM_FIRST] = k
+        if post and summ[row, SUM_FIRST_POST] < 0:
+            summ[row, SUM_FIRST_POST] = k
+    S = sweep.shape[0]
+    if post:
+        summ[row, SUM_T_POST] += 1
+        summ[row, SUM_N_POST] += 1.0 if alarm else 0.0
+        summ[row, SUM_MAX_POST] = max(summ[row, SUM_MAX_POST], ratio)
+        for j in range(S):
+            if raw > sweep[j]:
+                summ[row, SUM_SWEEP + S + j] += 1
+    else:
+        summ[row, SUM_T_PRE] += 1
+        summ[row, SUM_N_PRE] += 1.0 if alarm else 0.0
+        summ[row, SUM_MAX_PRE] = max(summ[row, SUM_MAX_PRE], ratio)
+        for j in range(S):
+            if raw > sweep[j]:
+                summ[row, SUM_SWEEP + j] += 1
+
+
+# -- the closed loop (sim.closed_loop.run_batch, SPEC §13) ------------------------------
 # ci (ints): 0 K, 1 delay, 2 integrator, 3 camera on, 4 camera period, 5 controller
 # (0 uaic, 1 aic), 6 prediction, 7 belief start (0 prediction, 1 previous), 8 belief steps,
 # 9 i_clamp (0 symmetric, 1 upper), 10 action prior (-1 none, 0 constant, 1 gravity),
-# 11 camera model (-1 none, 0 GP, 1 exact), 12 free energy, 13 fdi mode (0 off, 1 monitor,
-# 2 test, 3 on), 14 method (0 chebyshev, 1 static), 15 recovery (0 channel, 1 sensor,
-# 2 none), 16 literal form, 17 exclusion steps, 18 refractory steps, 19 F_p/F_v prediction
+# 11 camera model (-1 none, 0 GP, 1 exact, 2 table), 12 free energy, 13 fdi mode (0 off,
+# 1 monitor, 2 test, 3 on), 14 method (0 chebyshev, 1 static), 15 recovery (0 channel,
+# 1 sensor, 2 none), 16 literal form, 17 exclusion steps, 18 refractory steps, 19 F_p/F_v
+# prediction, 20 summary split step (healthy before it)
 # cf (floats): 0 dt, 1-3 sigmas, 4 kappa_mu, 5 kappa_u, 6 kappa_a, 7-9 distortion, 10 alpha,
 # 11 dominance, 12 fdi kappa_mu, 13-15 static thresholds
 CI_K, CI_DELAY, CI_INTEG, CI_CAM_ON, CI_CAM_PERIOD, CI_CTRL = 0, 1, 2, 3, 4, 5
@@ -614,170 +640,113 @@ CI_FDI, CI_METHOD, CI_RECOVERY, CI_LITERAL, CI_EXCL, CI_REFR, CI_FPRED = (
     18,
     19,
 )
+CI_SPLIT = 20
 
 
 @njit(cache=True, nogil=True)
-def run_trial(
-    ci,
-    cf,
-    rp,
-    gp,
-    q0,
-    dq0,
-    goals,
-    blocked,
-    z_all,
-    extra_all,
-    f_int,
-    f_flt,
-    f_ch,
-    ctrl,
-    prec0,
-    tests,
-    test_on,
-    test_static,
-    test_level,
-    out_traj,
-    out_F,
-    out_res,
-    out_fdi,
-    out_alarm,
-    out_mon,
-    events,
-):
-    """One trial. ctrl = (prec_x, prec_u, kp, kd, ki, i_max, ap_prec, ap_u, prec_mu,
-    prec_mu_p, fp_prec_x, fp_prec, fv_prec); tests[t] = (chans, mean, cov, W, sd, ok) for
-    t = controller, proprioceptive, visual. Returns the number of isolation events."""
-    n = q0.shape[0]
+def run_trial(model, k_begin, k_end, sf, si, z_seg, extra_seg, out, summ):
+    """Steps [k_begin, k_end) of one trial, from and back into its state (sf, si).
+
+    model = (ci, cf, rp, gp, goals, blocked, f_int, f_flt, f_ch, ctrl, tests, test_on,
+    test_static, test_level, sweep) with ctrl = (prec_x, prec_u, kp, kd, ki, i_max, ap_prec,
+    ap_u, prec_mu, prec_mu_p, fp_prec_x, fp_prec, fv_prec) and tests[t] = (chans, mean, cov,
+    W, sd, ok) for t = controller, proprioceptive, visual; out = (traj, F, res, fdi, alarm,
+    mon, events) indexed by step (length-1 arrays: not kept); z_seg/extra_seg rows are steps
+    from k_begin."""
+    ci, cf, rp, gp, goals, blocked, f_int, f_flt, f_ch, ctrl = model[:10]
+    tests, test_on, test_static, test_level, sweep = model[10:]
+    out_traj, out_F, out_res, out_fdi, out_alarm, out_mon, events = out
+    n = goals.shape[1]
     m = 2
     D = 2 * n + m
-    K, delay, integ = ci[CI_K], ci[CI_DELAY], ci[CI_INTEG]
+    delay, integ = ci[CI_DELAY], ci[CI_INTEG]
     cam_on, cam_period, ctrl_type = ci[CI_CAM_ON] == 1, ci[CI_CAM_PERIOD], ci[CI_CTRL]
     pred_code, start_code, steps = ci[CI_PRED], ci[CI_START], ci[CI_STEPS]
     cam_code, fe, fdi_mode, method = ci[CI_CAM_MODEL], ci[CI_FE] == 1, ci[CI_FDI], ci[CI_METHOD]
+    split = ci[CI_SPLIT]
     use_cam = cam_code >= 0
     dt = cf[0]
     sig = cf[1:4]
     dist = cf[7:10]
     kappa_mu, kappa_a = cf[4], cf[6]
     prec_x, prec_u, prec_mu, prec_mu_p = ctrl[0], ctrl[1], ctrl[8], ctrl[9]
-    fp_prec_x, fp_prec, fv_prec = ctrl[10], ctrl[11].copy(), ctrl[12].copy()
-    prec = prec0.copy()
-    q, dq = q0.copy(), dq0.copy()
-    # controller state
-    mu = np.empty(2 * n)
-    mu[:n], mu[n:] = q0, dq0
-    if ctrl_type == 1:
-        mu[n:] = 0.0
-    mu_pp = np.zeros(n)
-    mu_u = np.zeros(n)
-    u_aic = np.zeros(n)
-    iota = np.zeros(n)
-    u_hist = np.zeros((delay + 1, n))
-    commands = np.zeros((delay + 1, n))
-    # fdi state
-    mu_p = np.empty(2 * n)
-    mu_p[:n], mu_p[n:] = q0, dq0
-    mu_v = mu_p.copy()
-    excluded = np.zeros(D, dtype=np.bool_)
-    excl_count = 0
-    refractory_until = 0
-    n_events = 0
+    fp_prec_x = ctrl[10]
     nf = f_int.shape[0]
-    held = np.zeros((max(nf, 1), max(n, m)))
-    held_set = np.zeros(max(nf, 1), dtype=np.bool_)
-    u_applied_prev = np.zeros(n)
-    for k in range(K):
-        y = read_sensors(
-            k,
-            q,
-            dq,
-            z_all[k],
-            extra_all[min(k, extra_all.shape[0] - 1)],
-            sig,
-            cam_on,
-            cam_period,
-            rp,
-            dist,
-            f_int,
-            f_flt,
-            f_ch,
-            held,
-            held_set,
-            dt,
-            n,
-            m,
-        )
+    vec, u_hist, commands, held_f = state_views(sf, n, m, delay, nf)
+    q, dq, mu, mu_pp, mu_u, u_aic, iota, mu_p, mu_v, u_prev, prec, fp_prec, fv_prec = vec
+    excluded = si[SI_HELD + max(nf, 1) :]
+    held_set = si[SI_HELD : SI_HELD + max(nf, 1)]
+    # per-trial work buffers (allocated once per segment, never in the step loop)
+    N = gp[0].shape[0]
+    w_k = np.empty(N)
+    clean, y = np.empty(D), np.empty(D)
+    x_hat, xp, xv = np.empty(2 * n), np.empty(2 * n), np.empty(2 * n)
+    g, J = np.empty(m), np.empty((m, n))
+    gv, Jv = np.empty(m), np.empty((m, n))
+    g2, J2 = np.empty(m), np.empty((m, n))
+    zero_g, zero_J = np.zeros(m), np.zeros((m, n))
+    eps, present = np.empty(D), np.empty(D, dtype=np.bool_)
+    ep, prp = np.empty(D), np.empty(D, dtype=np.bool_)
+    ev, prv = np.empty(D), np.empty(D, dtype=np.bool_)
+    e2, p2 = np.empty(D), np.empty(D, dtype=np.bool_)
+    residual, res_p, res_v = np.empty(D), np.empty(D), np.empty(D)
+    w_new, w_g, w_J = np.empty(2 * n), np.empty(m), np.empty((m, n))
+    w_e, w_p = np.empty(D), np.empty(D, dtype=np.bool_)
+    t_r, t_present, t_idx = np.empty(D), np.empty(D, dtype=np.bool_), np.empty(D, np.int64)
+    t_C, t_L, t_zz, t_z = np.empty((D, D)), np.zeros((D, D)), np.empty(D), np.empty(D)
+    zs_p, zs_v, zs_c_cam = np.zeros(2 * n), np.zeros(m), np.zeros(m)
+    alarms, norms = np.zeros(3, dtype=np.bool_), np.zeros(3)
+    u_new, f_star, u_applied = np.empty(n), np.empty(n), np.empty(n)
+    d_mu, d_mup, du = np.empty(n), np.empty(n), np.empty(n)
+    ones = np.ones(2 * n, dtype=np.bool_)
+    max_events = events.shape[0]
+    ch0, mean0, cov0, W0, sd0, ok0 = tests[0]
+    ch1, mean1, cov1, W1, sd1, ok1 = tests[1]
+    ch2, mean2, cov2, W2, sd2, ok2 = tests[2]
+    for k in range(k_begin, k_end):
+        kz = k - k_begin
+        read_sensors_into(
+            k, q, dq, z_seg[kz], extra_seg[min(kz, extra_seg.shape[0] - 1)], sig, cam_on,
+            cam_period, rp, dist, f_int, f_flt, f_ch, held_f, held_set, dt, n, m, clean, y,
+            g2, J2,
+        )  # fmt: skip
         goal = goals[k]
         # 2. prediction and innovation of the controlling estimator
         if ctrl_type == 0:
-            x_hat = predict(pred_code, integ, rp, mu, u_hist[delay], dt, n)
+            predict_into(pred_code, integ, rp, mu, u_hist[delay], dt, n, x_hat)
             start = x_hat if start_code == 0 else mu
         else:
-            x_hat = mu
-            start = mu
-        g, J = camera_model(cam_code, rp, dist, gp, start[:n], True, m, n)
-        eps, present = sensory_errors(y, start[:n], start[n:], g, use_cam, n, m)
-        residual = np.empty(D)
+            x_hat[:] = mu
+            start = x_hat
+        camera_model_into(cam_code, rp, dist, gp, start[:n], True, g, J, w_k)
+        sensory_errors_into(y, start, g, use_cam, n, m, eps, present)
         for c in range(D):
             residual[c] = eps[c] if present[c] else NAN
         # 3.-4. FDI
         if fdi_mode > 0:
-            xp = predict(ci[CI_FPRED], integ, rp, mu_p, u_applied_prev, dt, n)
-            sp = xp if start_code == 0 else mu_p
-            zeros_g, zeros_J = np.zeros(m), np.zeros((m, n))
-            ep, prp = sensory_errors(y, sp[:n], sp[n:], zeros_g, False, n, m)
-            res_p = np.empty(D)
+            predict_into(ci[CI_FPRED], integ, rp, mu_p, u_prev, dt, n, xp)
+            xp_start = xp if start_code == 0 else mu_p
+            sensory_errors_into(y, xp_start, zero_g, False, n, m, ep, prp)
             for c in range(D):
                 res_p[c] = ep[c] if prp[c] else NAN
-            mu_p = belief_update(
-                sp,
-                xp,
-                ep,
-                zeros_J,
-                y,
-                fp_prec,
-                fp_prec_x,
-                cf[12],
-                dt,
-                steps,
-                -1,
-                rp,
-                dist,
-                gp,
-                False,
-                n,
-                m,
-            )
-            res_v = np.full(D, NAN)
+            belief_update_into(
+                xp_start, xp, ep, zero_J, y, fp_prec, fp_prec_x, cf[12], dt, steps, -1, rp,
+                dist, gp, False, n, m, mu_p, w_new, w_g, w_J, w_e, w_p, w_k,
+            )  # fmt: skip
+            res_v[:] = NAN
             if cam_on:
-                xv = predict(ci[CI_FPRED], integ, rp, mu_v, u_applied_prev, dt, n)
-                sv = xv if start_code == 0 else mu_v
-                gv, Jv = camera_model(cam_code, rp, dist, gp, sv[:n], True, m, n)
-                ev, prv = sensory_errors(y, sv[:n], sv[n:], gv, True, n, m)
+                predict_into(ci[CI_FPRED], integ, rp, mu_v, u_prev, dt, n, xv)
+                xv_start = xv if start_code == 0 else mu_v
+                camera_model_into(cam_code, rp, dist, gp, xv_start[:n], True, gv, Jv, w_k)
+                sensory_errors_into(y, xv_start, gv, True, n, m, ev, prv)
                 for c in range(D):
                     res_v[c] = ev[c] if prv[c] else NAN
-                mu_v = belief_update(
-                    sv,
-                    xv,
-                    ev,
-                    Jv,
-                    y,
-                    fv_prec,
-                    fp_prec_x,
-                    cf[12],
-                    dt,
-                    steps,
-                    cam_code,
-                    rp,
-                    dist,
-                    gp,
-                    True,
-                    n,
-                    m,
-                )
+                belief_update_into(
+                    xv_start, xv, ev, Jv, y, fv_prec, fp_prec_x, cf[12], dt, steps, cam_code,
+                    rp, dist, gp, True, n, m, mu_v, w_new, w_g, w_J, w_e, w_p, w_k,
+                )  # fmt: skip
             if fdi_mode == 1:
-                ch_c = tests[0][0]
+                ch_c = ch0
                 for c in range(ch_c.shape[0]):
                     out_mon[0, k, c] = residual[ch_c[c]]
                 for c in range(2 * n):
@@ -785,66 +754,82 @@ def run_trial(
                 for c in range(m):
                     out_mon[2, k, c] = res_v[2 * n + c]
             elif method == 1:  # the earlier work's static test on ε_sᵀε_s
-                spe = np.zeros(3)
+                s0 = s1 = s2 = 0.0
                 for c in range(D):
                     v = residual[c] if np.isfinite(residual[c]) else 0.0
-                    spe[0 if c < n else (1 if c < 2 * n else 2)] += v * v
+                    if c < n:
+                        s0 += v * v
+                    elif c < 2 * n:
+                        s1 += v * v
+                    else:
+                        s2 += v * v
                 best, alarm_any, best_ratio = -1, False, -np.inf
                 for s_ in range(3):
-                    ratio = spe[s_] / cf[13 + s_]
+                    ratio = (s0 if s_ == 0 else (s1 if s_ == 1 else s2)) / cf[13 + s_]
                     if ratio > best_ratio:
                         best_ratio, best = ratio, s_
                     if ratio > 1.0:
                         alarm_any = True
-                out_fdi[0, 0, k] = spe[0] + spe[1] + spe[2]
-                out_fdi[0, 1, k] = NAN
-                out_fdi[0, 2, k] = best_ratio
-                out_fdi[0, 3, k] = 1.0 if alarm_any else 0.0
-                out_alarm[k] = alarm_any
+                kf = k if out_fdi.shape[2] > 1 else 0
+                out_fdi[0, 0, kf] = s0 + s1 + s2
+                out_fdi[0, 1, kf] = NAN
+                out_fdi[0, 2, kf] = best_ratio
+                out_fdi[0, 3, kf] = 1.0 if alarm_any else 0.0
+                out_alarm[k if out_alarm.shape[0] > 1 else 0] = alarm_any
+                stream_step(summ, 0, k, split, alarm_any, best_ratio, best_ratio, sweep)
+                stream_step(summ, 3, k, split, alarm_any, best_ratio, best_ratio, sweep)
                 if alarm_any and fdi_mode == 3:
-                    events[n_events, 0], events[n_events, 1], events[n_events, 2] = k, best, -1
-                    n_events += 1
+                    ne = si[SI_EVENTS]
+                    if ne < max_events:
+                        events[ne, 0], events[ne, 1], events[ne, 2] = k, best, -1
+                    si[SI_EVENTS] = ne + 1
                     if ci[CI_RECOVERY] != 2:
                         zero_channel(prec, best, -1, n, m)
             else:
-                res_all = (residual, res_p, res_v)
-                alarms = np.zeros(3, dtype=np.bool_)
-                norms = np.zeros(3)
-                zs_p = np.zeros(2 * n)
-                zs_v = np.zeros(m)
-                zs_c_cam = np.zeros(m)
+                ratio_all, raw_all, any_finite = -np.inf, -np.inf, False
                 for t in range(3):
+                    alarms[t] = False
+                    norms[t] = 0.0
                     if not test_on[t]:
                         continue
-                    chans, mean, cov, W, sd, ok = tests[t]
-                    d2, nr, thr, nz, al, zt = evaluate_test(
-                        k,
-                        res_all[t],
-                        excluded,
-                        chans,
-                        mean,
-                        cov,
-                        W,
-                        sd,
-                        ok,
-                        test_static[t],
-                        cf[10],
-                        ci[CI_LITERAL] == 1,
-                        test_level[t],
-                    )
-                    out_fdi[t, 0, k], out_fdi[t, 1, k], out_fdi[t, 2, k] = d2, thr, nz
-                    out_fdi[t, 3, k] = 1.0 if al else 0.0
+                    if t == 0:  # static tuple indices: a runtime index copies the tuple
+                        chans, mean, cov, W, sd, ok = ch0, mean0, cov0, W0, sd0, ok0
+                    elif t == 1:
+                        chans, mean, cov, W, sd, ok = ch1, mean1, cov1, W1, sd1, ok1
+                    else:
+                        chans, mean, cov, W, sd, ok = ch2, mean2, cov2, W2, sd2, ok2
+                    res_t = residual if t == 0 else (res_p if t == 1 else res_v)
+                    d2, nr, thr, nz, al = evaluate_test_into(
+                        k, res_t, excluded, chans, mean, cov, W, sd, ok, test_static[t],
+                        cf[10], ci[CI_LITERAL] == 1, test_level[t], t_r, t_present, t_idx,
+                        t_C, t_L, t_zz, t_z,
+                    )  # fmt: skip
+                    kf = k if out_fdi.shape[2] > 1 else 0
+                    out_fdi[t, 0, kf], out_fdi[t, 1, kf], out_fdi[t, 2, kf] = d2, thr, nz
+                    out_fdi[t, 3, kf] = 1.0 if al else 0.0
                     alarms[t] = al
                     # as np.nan_to_num: NaN → 0, ±inf → ±max float
-                    norms[t] = 0.0 if np.isnan(nz) else min(nz, 1.7976931348623157e308)
-                    if t == 0 and chans.shape[0] > 2 * n:
-                        zs_c_cam[:] = zt[2 * n :]
+                    norms[t] = 0.0 if np.isnan(nz) else min(nz, BIG)
+                    ratio_t = nz / test_level[t]
+                    stream_step(summ, t, k, split, al, ratio_t, nz, sweep)
+                    if np.isfinite(ratio_t):
+                        any_finite = True
+                        ratio_all = max(ratio_all, ratio_t)
+                        raw_all = max(raw_all, nz)
+                    d = chans.shape[0]
+                    if t == 0 and d > 2 * n:
+                        for c in range(m):
+                            zs_c_cam[c] = t_z[2 * n + c]
                     elif t == 1:
-                        zs_p[:] = zt
+                        for c in range(2 * n):
+                            zs_p[c] = t_z[c]
                     elif t == 2:
-                        zs_v[:] = zt
+                        for c in range(m):
+                            zs_v[c] = t_z[c]
                 alarm = alarms[0] or alarms[1] or alarms[2]
-                out_alarm[k] = alarm
+                out_alarm[k if out_alarm.shape[0] > 1 else 0] = alarm
+                if any_finite:
+                    stream_step(summ, 3, k, split, alarm, ratio_all, raw_all, sweep)
                 if fdi_mode == 3:
                     ac, ap, av = alarms[0], alarms[1], alarms[2]
                     sensor, channel = -1, -1
@@ -860,17 +845,17 @@ def run_trial(
                         channel = best if best < n else best - n
                     if vis:
                         sensor = 2
-                        channel = dominant_channel(zs_v, cf[11])
+                        channel = dominant_channel(zs_v, m, cf[11])
                     silent = (not ap) and (not av)
-                    if silent and (excl_count > 0 or ac):
-                        excl_count += 1
+                    if silent and (si[SI_EXCL] > 0 or ac):
+                        si[SI_EXCL] += 1
                     else:
-                        excl_count = 0
-                    if excl_count > ci[CI_EXCL]:
-                        excl_count = 0
+                        si[SI_EXCL] = 0
+                    if si[SI_EXCL] > ci[CI_EXCL]:
+                        si[SI_EXCL] = 0
                         sensor = 2
-                        channel = dominant_channel(zs_c_cam, cf[11])
-                    if k < refractory_until:
+                        channel = dominant_channel(zs_c_cam, m, cf[11])
+                    if k < si[SI_REFR]:
                         sensor = -1
                     if sensor >= 0:
                         base = 0 if sensor == 0 else (n if sensor == 1 else 2 * n)
@@ -882,10 +867,11 @@ def run_trial(
                             excluded[base + channel] = True
                         zero_channel(fp_prec, sensor, channel, n, m)
                         zero_channel(fv_prec, sensor, channel, n, m)
-                        refractory_until = k + ci[CI_REFR]
-                        events[n_events, 0], events[n_events, 1] = k, sensor
-                        events[n_events, 2] = channel
-                        n_events += 1
+                        si[SI_REFR] = k + ci[CI_REFR]
+                        ne = si[SI_EVENTS]
+                        if ne < max_events:
+                            events[ne, 0], events[ne, 1], events[ne, 2] = k, sensor, channel
+                        si[SI_EVENTS] = ne + 1
                         if ci[CI_RECOVERY] != 2:
                             zero_channel(
                                 prec, sensor, -1 if ci[CI_RECOVERY] == 1 else channel, n, m
@@ -893,183 +879,123 @@ def run_trial(
         # 5. belief update and action
         F = NAN
         if ctrl_type == 0:
-            mu = belief_update(
-                start,
-                x_hat,
-                eps,
-                J,
-                y,
-                prec,
-                prec_x,
-                kappa_mu,
-                dt,
-                steps,
-                cam_code,
-                rp,
-                dist,
-                gp,
-                use_cam,
-                n,
-                m,
-            )
-            new_u, f_star = uaic_action(ci, cf, rp, ctrl, mu, mu_u, iota, goal)
+            belief_update_into(
+                start, x_hat, eps, J, y, prec, prec_x, kappa_mu, dt, steps, cam_code, rp, dist,
+                gp, use_cam, n, m, mu, w_new, w_g, w_J, w_e, w_p, w_k,
+            )  # fmt: skip
+            uaic_action_into(ci, cf, rp, ctrl, mu, mu_u, iota, goal, u_new, f_star)
             if fe:
-                g2, _ = camera_model(cam_code, rp, dist, gp, mu[:n], False, m, n)
-                e2, p2 = sensory_errors(y, mu[:n], mu[n:], g2, use_cam, n, m)
-                ex = mu - x_hat
-                eu = new_u - f_star
-                ones = np.ones(2 * n, dtype=np.bool_)
+                camera_model_into(cam_code, rp, dist, gp, mu[:n], False, g2, J2, w_k)
+                sensory_errors_into(y, mu, g2, use_cam, n, m, e2, p2)
                 F = (
                     quad(prec[:n], e2[:n])
                     + quad(prec[n : 2 * n], e2[n : 2 * n])
                     + quad(prec[2 * n :], e2[2 * n :])
-                    + quad(prec_x, ex)
-                    + quad(prec_u, eu)
+                    + quad_diff(prec_x, mu, x_hat)
+                    + quad_diff(prec_u, u_new, f_star)
                     + (
                         log_det(prec[:n], p2[:n])
                         + log_det(prec[n : 2 * n], p2[n : 2 * n])
                         + log_det(prec[2 * n :], p2[2 * n :])
-                        + log_det(prec_x, ones)
-                        + log_det(prec_u, ones[:n])
+                        + log_det_all(prec_x)
+                        + log_det_all(prec_u)
                     )
                 )
-            mu_u = new_u
+            mu_u[:] = u_new
             for j in range(delay, 0, -1):
                 u_hist[j] = u_hist[j - 1]
             u_hist[0] = mu_u
             u_k = mu_u
         else:
-            em = mu[n:] + mu[:n] - goal
-            emp = mu_pp + mu[n:]
-            d_mu = np.empty(n)
-            d_mup = np.empty(n)
-            du = np.empty(n)
             for i in range(n):
+                em = mu[n + i] + mu[i] - goal[i]
+                emp = mu_pp[i] + mu[n + i]
                 cam = 0.0
                 for o in range(m):
                     cam += J[o, i] * (prec[2 * n + o] * eps[2 * n + o])
-                d_mu[i] = -prec[i] * eps[i] - cam + prec_mu[i] * em[i]
-                d_mup[i] = -prec[n + i] * eps[n + i] + prec_mu[i] * em[i] + prec_mu_p[i] * emp[i]
+                d_mu[i] = -prec[i] * eps[i] - cam + prec_mu[i] * em
+                d_mup[i] = -prec[n + i] * eps[n + i] + prec_mu[i] * em + prec_mu_p[i] * emp
                 du[i] = prec[n + i] * eps[n + i] + prec[i] * eps[i]
                 if use_cam:
                     du[i] = du[i] + cam
-            new_mu = np.empty(2 * n)
+                w_new[i] = emp  # keep e_μ′ for the μ″ update below
             for i in range(n):
-                new_mu[i] = mu[i] + dt * (mu[n + i] - kappa_mu * d_mu[i])
-                new_mu[n + i] = mu[n + i] + dt * (mu_pp[i] - kappa_mu * d_mup[i])
-            mu_pp = mu_pp - dt * kappa_mu * (prec_mu_p * emp)
-            mu = new_mu
-            u_aic = u_aic - dt * kappa_a * du
-            g2, _ = camera_model(cam_code, rp, dist, gp, mu[:n], False, m, n)
-            e2, p2 = sensory_errors(y, mu[:n], mu[n:], g2, use_cam, n, m)
-            em2 = mu[n:] + mu[:n] - goal
-            emp2 = mu_pp + mu[n:]
-            ones = np.ones(n, dtype=np.bool_)
+                new_q = mu[i] + dt * (mu[n + i] - kappa_mu * d_mu[i])
+                new_dq = mu[n + i] + dt * (mu_pp[i] - kappa_mu * d_mup[i])
+                mu[i], mu[n + i] = new_q, new_dq
+            for i in range(n):
+                mu_pp[i] = mu_pp[i] - dt * kappa_mu * (prec_mu_p[i] * w_new[i])
+                u_aic[i] = u_aic[i] - dt * kappa_a * du[i]
+            camera_model_into(cam_code, rp, dist, gp, mu[:n], False, g2, J2, w_k)
+            sensory_errors_into(y, mu, g2, use_cam, n, m, e2, p2)
+            q_mu = 0.0
+            q_mup = 0.0
+            for i in range(n):
+                em2 = mu[n + i] + mu[i] - goal[i]
+                emp2 = mu_pp[i] + mu[n + i]
+                q_mu += prec_mu[i] * em2 * em2
+                q_mup += prec_mu_p[i] * emp2 * emp2
             F = (
                 quad(prec[:n], e2[:n])
                 + quad(prec[n : 2 * n], e2[n : 2 * n])
                 + quad(prec[2 * n :], e2[2 * n :])
-                + (quad(prec_mu, em2) + quad(prec_mu_p, emp2))
+                + (0.5 * q_mu + 0.5 * q_mup)
                 + 0.0
                 + (
                     log_det(prec[:n], p2[:n])
                     + log_det(prec[n : 2 * n], p2[n : 2 * n])
                     + log_det(prec[2 * n :], p2[2 * n :])
-                    + log_det(prec_mu, ones)
-                    + log_det(prec_mu_p, ones)
+                    + log_det(prec_mu, ones[:n])
+                    + log_det(prec_mu_p, ones[:n])
                 )
             )
             u_k = u_aic
         for j in range(delay, 0, -1):
             commands[j] = commands[j - 1]
         commands[0] = u_k
-        u_applied = commands[delay].copy()
+        u_applied[:] = commands[delay]
         # 7. record
-        kr = k if out_traj.shape[1] > 1 else 0  # length-1 outputs: nothing is kept
-        kf = k if out_F.shape[0] > 1 else 0
-        ks = k if out_res.shape[0] > 1 else 0
-        for j in range(n):
-            out_traj[0, kr, j] = q[j]
-            out_traj[1, kr, j] = dq[j]
-            out_traj[2, kr, j] = mu[j]
-            out_traj[3, kr, j] = mu[n + j]
-            out_traj[4, kr, j] = u_applied[j]
-            out_traj[5, kr, j] = y[j]
-            out_traj[6, kr, j] = y[n + j]
-        for c in range(m):
-            out_traj[7, kr, c] = y[2 * n + c]
-        out_F[kf] = F
-        for c in range(D):
-            out_res[ks, c] = residual[c]
+        if out_traj.shape[1] > 1:
+            for j in range(n):
+                out_traj[0, k, j] = q[j]
+                out_traj[1, k, j] = dq[j]
+                out_traj[2, k, j] = mu[j]
+                out_traj[3, k, j] = mu[n + j]
+                out_traj[4, k, j] = u_applied[j]
+                out_traj[5, k, j] = y[j]
+                out_traj[6, k, j] = y[n + j]
+            for c in range(m):
+                out_traj[7, k, c] = y[2 * n + c]
+        if out_F.shape[0] > 1:
+            out_F[k] = F
+        if out_res.shape[0] > 1:
+            for c in range(D):
+                out_res[k, c] = residual[c]
         # 6. plant
         if blocked[k]:
-            dq = np.zeros(n)
+            dq[:] = 0.0
         else:
-            q, dq = integrate(integ, rp, q, dq, u_applied, dt)
-        u_applied_prev = u_applied
-    return n_events
+            integrate_into(integ, rp, q, dq, u_applied, dt, q, dq)
+        u_prev[:] = u_applied
 
 
 @njit(cache=True, nogil=True)
-def run_batch_kernel(
-    ci,
-    cf,
-    rp,
-    gp,
-    q0,
-    dq0,
-    goals,
-    blocked,
-    z_all,
-    extra_all,
-    f_int,
-    f_flt,
-    f_ch,
-    ctrl,
-    prec0,
-    tests,
-    test_on,
-    test_static,
-    test_level,
-    out_traj,
-    out_F,
-    out_res,
-    out_fdi,
-    out_alarm,
-    out_mon,
-    events,
-    n_events,
-):
-    """Trials one after another, without the GIL (the driver runs chunks in threads: numba's
-    prange cannot take the tuples of arrays); every leading trial axis is per trial."""
-    for b in range(z_all.shape[0]):
-        n_events[b] = run_trial(
-            ci,
-            cf,
-            rp,
-            gp,
-            q0,
-            dq0,
-            goals,
-            blocked,
-            z_all[b],
-            extra_all[b],
-            f_int,
-            f_flt,
-            f_ch,
-            ctrl,
-            prec0,
-            tests,
-            test_on,
-            test_static,
-            test_level,
-            out_traj[b],
-            out_F[b],
-            out_res[b],
-            out_fdi[b],
-            out_alarm[b],
-            out_mon[b],
-            events[b],
+def run_batch_kernel(model, k_begin, k_end, sf, si, z_seg, extra_seg, out, summ):
+    """Steps [k_begin, k_end) of trials one after another, without the GIL (the driver runs
+    chunks in threads: numba's prange cannot take the tuples of arrays); every leading
+    trial axis is per trial."""
+    traj, F, res, fdi, alarm, mon, events = out
+    for b in range(sf.shape[0]):
+        run_trial(
+            model,
+            k_begin,
+            k_end,
+            sf[b],
+            si[b],
+            z_seg[b],
+            extra_seg[b],
+            (traj[b], F[b], res[b], fdi[b], alarm[b], mon[b], events[b]),
+            summ[b],
         )
 
 
@@ -1080,6 +1006,7 @@ def uaic_step(ci, cf, rp, gp, ctrl, prec, mu, mu_u, iota, u_hist, y, goal):
     place; returns the action μ_u."""
     n = goal.shape[0]
     m = 2
+    D = 2 * n + m
     delay, integ = ci[CI_DELAY], ci[CI_INTEG]
     pred_code, start_code, steps = ci[CI_PRED], ci[CI_START], ci[CI_STEPS]
     cam_code = ci[CI_CAM_MODEL]
@@ -1087,31 +1014,21 @@ def uaic_step(ci, cf, rp, gp, ctrl, prec, mu, mu_u, iota, u_hist, y, goal):
     dt, kappa_mu = cf[0], cf[4]
     dist = cf[7:10]
     prec_x = ctrl[0]
-    x_hat = predict(pred_code, integ, rp, mu, u_hist[delay], dt, n)
+    w_k = np.empty(gp[0].shape[0])
+    x_hat = np.empty(2 * n)
+    predict_into(pred_code, integ, rp, mu, u_hist[delay], dt, n, x_hat)
     start = x_hat if start_code == 0 else mu.copy()
-    g, J = camera_model(cam_code, rp, dist, gp, start[:n], True, m, n)
-    eps, _ = sensory_errors(y, start[:n], start[n:], g, use_cam, n, m)
-    new_mu = belief_update(
-        start,
-        x_hat,
-        eps,
-        J,
-        y,
-        prec,
-        prec_x,
-        kappa_mu,
-        dt,
-        steps,
-        cam_code,
-        rp,
-        dist,
-        gp,
-        use_cam,
-        n,
-        m,
-    )
-    new_u, _ = uaic_action(ci, cf, rp, ctrl, new_mu, mu_u, iota, goal)
-    mu[:] = new_mu
+    g, J = np.empty(m), np.empty((m, n))
+    camera_model_into(cam_code, rp, dist, gp, start[:n], True, g, J, w_k)
+    eps, present = np.empty(D), np.empty(D, dtype=np.bool_)
+    sensory_errors_into(y, start, g, use_cam, n, m, eps, present)
+    belief_update_into(
+        start, x_hat, eps, J, y, prec, prec_x, kappa_mu, dt, steps, cam_code, rp, dist, gp,
+        use_cam, n, m, mu, np.empty(2 * n), np.empty(m), np.empty((m, n)), np.empty(D),
+        np.empty(D, dtype=np.bool_), w_k,
+    )  # fmt: skip
+    new_u = np.empty(n)
+    uaic_action_into(ci, cf, rp, ctrl, mu, mu_u, iota, goal, new_u, np.empty(n))
     mu_u[:] = new_u
     for j in range(delay, 0, -1):
         u_hist[j] = u_hist[j - 1]

@@ -15,6 +15,7 @@ import numpy as np
 
 from ftaic.diagnosis.fdi import TEST_NAMES, apply_recovery
 from ftaic.diagnosis.isolation import NONE
+from ftaic.diagnosis.streaming import STREAM_SWEEP, split_step, summary_from_steps, test_levels
 from ftaic.robots.integrators import get_integrator
 from ftaic.scenario import Scenario
 from ftaic.sim.build import RunSetup, build_run
@@ -151,6 +152,10 @@ def run_batch(
     empty = np.empty((B, 0, n))
     arrays = {name: rec.get(name, empty) for name in TRAJECTORY}
     extra: dict[str, Any] = dict(fdi_rec)
+    if fdi is not None and fdi_mode in ("test", "on"):
+        extra["fdi_stream"] = summary_from_steps(
+            extra, test_levels(fdi), split_step(setup), np.asarray(STREAM_SWEEP)
+        )
     if fdi is not None and fdi_mode == "on":
         extra["events"] = np.array([None] * B, dtype=object)
         for i, trial_events in enumerate(events):
