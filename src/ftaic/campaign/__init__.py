@@ -1,0 +1,1 @@
+"""Monte Carlo campaigns: randomized trials, variants, statistics and reports."""
