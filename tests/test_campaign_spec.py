@@ -38,6 +38,7 @@ VARIANTS = [
     "uaic_cheb_norec",
     "uaic_dyn",
     "uaic_dyn_norec",
+    "uaic_dyn_rl",
     "ukf_nis",
     "ukf_nis_norec",
 ]
@@ -86,13 +87,14 @@ def test_paper_mc_variants_are_what_their_names_say(paper: Campaign):
         assert s[name].fdi.method == "static_spe"
         assert s[name].controller.precision.camera == 0.2  # as scenarios/aic_goal_changes.toml
         assert paper.variant(name).static_thresholds == "healthy_max"
-    for name in ("uaic_cheb", "uaic_cheb_norec", "uaic_dyn", "uaic_dyn_norec"):
+    for name in ("uaic_cheb", "uaic_cheb_norec", "uaic_dyn", "uaic_dyn_norec", "uaic_dyn_rl"):
         assert s[name].controller.type == "uaic"
         assert s[name].fdi.method == "chebyshev"
         assert s[name].fdi.moments == "static"
         assert s[name].fdi.alpha == 0.05
         dyn = name.startswith("uaic_dyn")
         assert s[name].controller.prediction == ("dynamics" if dyn else "constant_velocity")
+        assert s[name].fdi.run_level == ("max" if name.endswith("_rl") else "none")
     assert paper.variant("aic_static").title == "AIC + static εᵀPε threshold"
 
 

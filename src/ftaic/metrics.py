@@ -24,7 +24,8 @@ class Segment:
 
 def target_segments(result: SimulationResult) -> list[Segment]:
     goal = result.goal
-    changes = [0] + [k for k in range(1, len(goal)) if np.any(goal[k] != goal[k - 1])]
+    moved = np.any(goal[1:] != goal[:-1], axis=1)
+    changes = [0] + [int(k) + 1 for k in np.flatnonzero(moved)]
     bounds = changes + [len(goal)]
     return [
         Segment(bounds[i], bounds[i + 1], goal[bounds[i]], result.q[bounds[i]])

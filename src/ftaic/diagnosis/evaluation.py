@@ -81,6 +81,21 @@ def observable_step(result: SimulationResult, scenario: Scenario, i: int) -> int
     return None if idx.size == 0 else k0 + int(idx[0])
 
 
+def isolation_correct(
+    sensor: str, channels: list[int], n: int, isolated_sensor: int, isolated_channel: int
+) -> bool:
+    """Whether an isolation names the faulty sensor, and its channel: the whole sensor is
+    right when every channel was faulty, one channel when it was among the faulty ones; the
+    camera counts as right whether isolated as a whole or by its dominant axis."""
+    width = 2 if sensor == "camera" else n
+    same_sensor = SENSOR_NAMES[isolated_sensor] == sensor
+    if sensor == "camera" and same_sensor:
+        return True
+    if isolated_channel == WHOLE_SENSOR:
+        return same_sensor and len(channels) == width
+    return same_sensor and isolated_channel in channels
+
+
 def diagnose_faults(result: SimulationResult, scenario: Scenario) -> list[FaultDiagnosis]:
     dt = float(result.t[1] - result.t[0])
     alarm = result.extra.get("alarm")
@@ -101,15 +116,7 @@ def diagnose_faults(result: SimulationResult, scenario: Scenario) -> list[FaultD
         )
         correct = None
         if iso is not None:
-            _, s_code, ch = iso
-            width = 2 if f.sensor == "camera" else result.n
-            same_sensor = SENSOR_NAMES[s_code] == f.sensor
-            if ch == WHOLE_SENSOR:
-                correct = same_sensor and len(channels) == width
-            else:
-                correct = same_sensor and ch in channels
-            if f.sensor == "camera" and same_sensor:
-                correct = True  # the camera is isolated as a whole or by its dominant axis
+            correct = isolation_correct(f.sensor, list(channels), result.n, iso[1], iso[2])
         status = (
             "detected" if k_det is not None else ("not_observable" if k_obs is None else "missed")
         )

@@ -1,7 +1,9 @@
 """Pack a :class:`~ftaic.sim.build.RunSetup` into arrays, run the compiled loop, unpack.
 
 ``run_batch_fast`` takes the same arguments as :func:`ftaic.sim.closed_loop.run_batch` and
-returns the same :class:`~ftaic.sim.result.SimulationResult`.
+returns the same :class:`~ftaic.sim.result.SimulationResult`. With ``ukf=UKFSettings(...)``
+it runs the Kalman-filter baseline instead (the reference is
+:func:`ftaic.baselines.ukf_loop.run_ukf_loop`).
 """
 
 from __future__ import annotations
@@ -14,9 +16,11 @@ from typing import Any
 
 import numpy as np
 
+from ftaic.baselines.ukf import UKFSettings, nis_threshold
+from ftaic.baselines.ukf_loop import initial_belief
 from ftaic.diagnosis.fdi import TEST_NAMES
 from ftaic.diagnosis.streaming import STREAM_SWEEP, split_step
-from ftaic.errors import ConfigError, NotCalibratedError
+from ftaic.errors import ConfigError, NotCalibratedError, NumericalError
 from ftaic.gp import GPCameraModel, TabulatedGP
 from ftaic.inference import AIC, UAIC
 from ftaic.robots import Planar2DOF
@@ -213,9 +217,28 @@ def _pack(setup: RunSetup, fdi_mode: str):
     )
 
 
-def _initial_state(setup: RunSetup, packed, B: int) -> tuple[np.ndarray, np.ndarray]:
-    """The kernel's trial state (see kernels.state_views) at k = 0, one row per trial."""
-    from ftaic.fast.kernels import SI_HELD, float_state_size
+def _pack_ukf(setup: RunSetup, settings: UKFSettings, alpha: float) -> tuple[np.ndarray, ...]:
+    """(Wm, Wc, [λ], diag Q, diag R, χ²_{1−α}(dof) for dof = 0..D) of kernels.run_trial_ukf."""
+    n, m = setup.robot.n, setup.robot.task_dim
+    Wm, Wc = settings.weights(2 * n)
+    thresholds = np.array([nis_threshold(d, alpha) for d in range(2 * n + m + 1)])
+    return (
+        Wm,
+        Wc,
+        np.array([settings.lam(2 * n)]),
+        settings.process_noise_diag(n),
+        settings.measurement_noise_diag(n, m),
+        thresholds,
+    )
+
+
+def _initial_state(
+    setup: RunSetup, packed, B: int, ukf: UKFSettings | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The kernel's trial state (see kernels.state_views) at k = 0, one row per trial; with
+    ``ukf`` the UKF baseline's belief (kernels.ukf_state_views) from
+    :func:`ftaic.baselines.ukf_loop.initial_belief`."""
+    from ftaic.fast.kernels import SI_HELD, _base_state_size, float_state_size
 
     ci, f_int, ctrl, prec0 = packed[0], packed[4], packed[7], packed[8]
     s = setup.scenario
@@ -231,6 +254,11 @@ def _initial_state(setup: RunSetup, packed, B: int) -> tuple[np.ndarray, np.ndar
     size = int(float_state_size(n, m, delay, nf))
     sf = np.zeros((B, size))
     sf[:, : row.size] = row
+    if ukf is not None:
+        x0, P0 = initial_belief(setup, ukf)
+        o = int(_base_state_size(n, m, delay, nf))
+        sf[:, o : o + 2 * n] = x0
+        sf[:, o + 2 * n : o + 2 * n + 4 * n * n] = P0.ravel()
     si = np.zeros((B, SI_HELD + max(nf, 1) + D), dtype=np.int64)
     return sf, si
 
@@ -244,24 +272,50 @@ def run_batch_fast(
     workers: int | None = None,
     fdi_steps: bool = True,
     sweep: Sequence[float] = STREAM_SWEEP,
+    ukf: UKFSettings | None = None,
 ) -> SimulationResult:
     """The compiled twin of :func:`ftaic.sim.closed_loop.run_batch`; ``workers`` threads
     (default: the machine's cores) run chunks of trials in parallel.
 
     With ``record=()`` and ``fdi_steps=False`` nothing per step is kept: the detector's
     summary (``extra["fdi_stream"]``, :class:`ftaic.diagnosis.streaming.StreamSummary`) is
-    streamed and memory stays flat in run length (noise is drawn segment by segment)."""
+    streamed and memory stays flat in run length (noise is drawn segment by segment).
+
+    ``ukf``: run the Kalman-filter baseline (twin of
+    :func:`ftaic.baselines.ukf_loop.run_ukf_loop`): the UKF replaces the u-AIC as the
+    controlling estimator, u = the u-AIC's PID f* on its corrected estimate, and its χ² NIS
+    test (α = ``setup.fdi.settings.alpha``) replaces the detector; no calibration is needed.
+    ``fdi_mode``: "on" tests, isolates and recovers, "test" only tests, "off" runs the
+    controller alone ("monitor" has no meaning here). The result: ``mu_q``/``mu_dq`` the
+    corrected estimate, ``F`` NaN, ``residual`` the innovation ν (NaN on unused rows), the
+    per-step NIS under the test name "controller" (``d2_controller`` = NIS,
+    ``threshold_controller`` = χ²_{1−α}(dof), ``norm_controller`` = NIS / threshold,
+    ``alarm_controller``, ``alarm``), the streamed summary's controller and detector rows
+    (ratio = NIS / threshold) and, in "on" mode, ``extra["events"]``;
+    ``result.controller == "ukf"``."""
     from ftaic.diagnosis.streaming import StreamSummary, empty_summary
-    from ftaic.fast.kernels import run_batch_kernel
+    from ftaic.fast.kernels import CI_CAM_MODEL, CI_PRIOR, run_batch_kernel, run_batch_ukf_kernel
 
     workers = (os.cpu_count() or 1) if workers is None else workers
     reason = supported(setup)
     if reason is not None:
         raise ConfigError(f"fast path: {reason}; run with --reference")
     s = setup.scenario
+    if ukf is not None:
+        if not isinstance(setup.controller, UAIC):
+            raise ConfigError("the UKF baseline uses the u-AIC's PID: the set-up needs a u-AIC")
+        if fdi_mode == "monitor":
+            raise ConfigError(
+                "the UKF baseline has no monitor mode (its test needs no calibration)"
+            )
     if setup.fdi is None:
         fdi_mode = "off"
-    elif fdi_mode in ("test", "on") and setup.fdi.needs_calibration and not setup.fdi.tests:
+    elif (
+        ukf is None
+        and fdi_mode in ("test", "on")
+        and setup.fdi.needs_calibration
+        and not setup.fdi.tests
+    ):
         raise NotCalibratedError(
             "the detector has no healthy moments: run `ftaic calibrate` or pass a calibration"
         )
@@ -274,6 +328,15 @@ def run_batch_fast(
     split = split_step(setup)
     ci = ci.copy()
     ci[20] = split
+    umodel: tuple[np.ndarray, ...] = ()
+    if ukf is not None:
+        alpha = setup.fdi.settings.alpha if setup.fdi is not None else 0.05
+        umodel = _pack_ukf(setup, ukf, alpha)
+        ci[CI_PRIOR] = -1  # u = f*: no action prior, κ_u = ∞
+        cf = cf.copy()
+        cf[5] = np.inf
+        if ci[CI_CAM_MODEL] < 0 and setup.controller.camera is not None:
+            raise ConfigError("fast path: the UKF baseline needs a GP or exact camera model")
     sweep_arr = np.asarray(sweep, dtype=float)
     model: tuple[Any, ...] = (ci, cf, rp, gp, setup.goals, setup.blocked, f_int, f_flt, f_ch)
     model += (ctrl, tests, test_on, test_static, test_level, sweep_arr)
@@ -294,7 +357,7 @@ def run_batch_fast(
     out_mon = np.full((B, 3, K if fdi_mode == "monitor" else 1, D), np.nan)
     events = np.zeros((B, min(K, MAX_EVENTS) if fdi_mode == "on" else 1, 3), dtype=np.int64)
     summ = empty_summary(B, sweep_arr.size)
-    sf, si = _initial_state(setup, packed, B)
+    sf, si = _initial_state(setup, packed, B, ukf)
     has_extra = any(f.kind == "noise" for f in setup.sensors.faults)
     threads = max(1, min(workers, B))
 
@@ -310,7 +373,15 @@ def run_batch_fast(
                 extra = np.stack([_blocks(g, k1 - k0, D) for g in fgens])
             else:
                 extra = np.zeros((z.shape[0], 1, D))
-            run_batch_kernel(model, k0, k1, sf[sl], si[sl], z, extra, out, summ[sl])
+            if ukf is None:
+                run_batch_kernel(model, k0, k1, sf[sl], si[sl], z, extra, out, summ[sl])
+            else:
+                try:
+                    run_batch_ukf_kernel(
+                        model, umodel, k0, k1, sf[sl], si[sl], z, extra, out, summ[sl]
+                    )
+                except FloatingPointError as exc:
+                    raise NumericalError(str(exc)) from exc
 
     # chunks of at most CHUNK trials bound the noise of one segment (CHUNK × SEGMENT × D)
     size = max(1, min(CHUNK, -(-B // threads)))
@@ -349,7 +420,7 @@ def run_batch_fast(
             nc = len(fdi.channels["controller"])
             extra_out["residual_c"] = out_mon[:, 0, :, :nc].copy()
         else:
-            names = list(fdi.tests) or ["controller"]
+            names = ["controller"] if ukf is not None else (list(fdi.tests) or ["controller"])
             if fdi_steps:
                 for name in names:
                     t = TEST_NAMES.index(name)
@@ -360,15 +431,14 @@ def run_batch_fast(
                 extra_out["alarm"] = out_alarm
             extra_out["fdi_stream"] = StreamSummary(summ, split, sweep_arr, tuple(names))
             if fdi_mode == "on":
-                if int(n_events.max(initial=0)) > events.shape[1]:
-                    raise RuntimeError(
-                        f"more than {events.shape[1]} isolation events in one run; "
-                        "raise ftaic.fast.driver.MAX_EVENTS"
-                    )
+                # the first MAX_EVENTS events are kept (the static ε_sᵀε_s test, which has
+                # no refractory period, can isolate at every step); the count is exact
                 ev = np.array([None] * B, dtype=object)
                 for b in range(B):
-                    ev[b] = [tuple(int(x) for x in row) for row in events[b, : n_events[b]]]
+                    kept = events[b, : min(int(n_events[b]), events.shape[1])]
+                    ev[b] = [tuple(int(x) for x in row) for row in kept]
                 extra_out["events"] = ev
+                extra_out["event_count"] = n_events.astype(np.int64).copy()
     from ftaic.sim.closed_loop import _seed_id
 
     goal = np.broadcast_to(setup.goals, (B, K, n))
@@ -378,16 +448,17 @@ def run_batch_fast(
         goal=goal if not keep_traj else goal.copy(),
         seeds=tuple(_seed_id(x) for x in seeds),
         scenario_name=s.name,
-        controller=setup.controller.kind,
+        controller="ukf" if ukf is not None else setup.controller.kind,
         wall_time_s=wall,
         extra=extra_out,
         **arrays,
     )
 
 
-def warm_up(setup: RunSetup) -> None:
-    """Compile the kernels (or load them from numba's cache) on a two-step run."""
+def warm_up(setup: RunSetup, ukf: UKFSettings | None = None) -> None:
+    """Compile the kernels (or load them from numba's cache) on a two-step run (with ``ukf``:
+    the UKF baseline's)."""
     from dataclasses import replace
 
     short = replace(setup, n_steps=2, goals=setup.goals[:2], blocked=setup.blocked[:2])
-    run_batch_fast(short, [0], fdi_mode="off", workers=1)
+    run_batch_fast(short, [0], fdi_mode="off", workers=1, ukf=ukf)

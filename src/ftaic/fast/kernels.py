@@ -17,6 +17,13 @@ import math
 import numpy as np
 from numba import njit
 
+from ftaic.fast.ukf_kernels import (
+    correct_workspace,
+    sigma_points_into,
+    ukf_correct_into,
+    unscented_mean_cov_into,
+)
+
 NAN = np.nan
 BIG = 1.7976931348623157e308  # np.nan_to_num's replacement for +inf
 
@@ -547,15 +554,23 @@ def zero_channel(prec, sensor, channel, n, m):
 # -- trial state (the driver allocates and initialises it; see driver._initial_state) -----
 # float state: q, dq, mu (2n), mu_pp, mu_u, u_aic, iota, mu_p (2n), mu_v (2n), u_prev,
 # prec (D), fp_prec (D), fv_prec (D), u_hist ((delay+1) n), commands ((delay+1) n),
-# held (nf · max(n, m)); int state: excl_count, refractory_until, n_events, held_set (nf),
+# held (nf · max(n, m)), UKF x (2n), UKF P ((2n)²); int state: excl_count, refractory_until, n_events, held_set (nf),
 # excluded (D)
 SI_EXCL, SI_REFR, SI_EVENTS, SI_HELD = 0, 1, 2, 3
 
 
 @njit(cache=True)
-def float_state_size(n, m, delay, nf):
+def _base_state_size(n, m, delay, nf):
     D = 2 * n + m
     return 13 * n + 3 * D + 2 * (delay + 1) * n + max(nf, 1) * max(n, m)
+
+
+@njit(cache=True)
+def float_state_size(n, m, delay, nf):
+    """The float state's length: the vectors of :func:`state_views`, then the UKF baseline's
+    belief x (2n) and P ((2n)², row-major; :func:`ukf_state_views`)."""
+    L = 2 * n
+    return _base_state_size(n, m, delay, nf) + L + L * L
 
 
 @njit(cache=True)
@@ -581,7 +596,15 @@ def state_views(sf, n, m, delay, nf):
     e, h = o[13], (delay + 1) * n
     u_hist = sf[e : e + h].reshape((delay + 1, n))
     commands = sf[e + h : e + 2 * h].reshape((delay + 1, n))
-    return vec, u_hist, commands, sf[e + 2 * h :]
+    return vec, u_hist, commands, sf[e + 2 * h : e + 2 * h + max(nf, 1) * max(n, m)]
+
+
+@njit(cache=True)
+def ukf_state_views(sf, n, m, delay, nf):
+    """Views of the UKF baseline's belief in the float state: x (2n,) and P (2n, 2n)."""
+    L = 2 * n
+    o = _base_state_size(n, m, delay, nf)
+    return sf[o : o + L], sf[o + L : o + L + L * L].reshape((L, L))
 
 
 # -- streamed FDI summary (diagnosis.streaming.stream_summary) --------------------------
@@ -977,6 +1000,208 @@ def run_trial(model, k_begin, k_end, sf, si, z_seg, extra_seg, out, summ):
         else:
             integrate_into(integ, rp, q, dq, u_applied, dt, q, dq)
         u_prev[:] = u_applied
+
+
+# -- the UKF baseline in the loop (reference: ftaic.baselines.ukf_loop.run_ukf_loop) ------
+# umodel = (Wm, Wc, uf, q_diag, r_diag, thresholds): the sigma-point weights (2L + 1,),
+# uf = [λ], diag Q (2n,), diag R (D,) and χ²_{1−α}(dof) for dof = 0..D (NaN at 0); ci and
+# cf are the u-AIC's packing with the action prior off and κ_u = ∞ (u = f*).
+
+
+@njit(cache=True)
+def ukf_block_isolation_into(nu, bnis, bdof, idx_w, S_w, thresholds, n, m, dominance, z):
+    """The sensor block with the largest NIS_s / χ²_{1−α}(dof_s) (first on ties) and its
+    channel: for the encoder or velocity block the row with the largest |ν_i| / √S_ii, for
+    the camera −1 (whole camera) unless one axis dominates by ``dominance``. ``z`` (D,) gets
+    |ν_i| / √S_ii on the used rows, 0 elsewhere. Returns (sensor, channel); (−1, −1) when no
+    block was used."""
+    best, best_ratio = -1, -np.inf
+    for b in range(3):
+        if bdof[b] > 0:
+            ratio = bnis[b] / thresholds[bdof[b]]
+            if ratio > best_ratio:
+                best, best_ratio = b, ratio
+    if best < 0:
+        return -1, -1
+    for c in range(z.shape[0]):
+        z[c] = 0.0
+    for a in range(bdof[0] + bdof[1] + bdof[2]):
+        r = idx_w[a]
+        z[r] = abs(nu[r]) / math.sqrt(S_w[a, a])
+    if best == 2:
+        return 2, dominant_channel(z[2 * n :], m, dominance)
+    base = 0 if best == 0 else n
+    channel = 0
+    for c in range(1, n):
+        if z[base + c] > z[base + channel]:
+            channel = c
+    return best, channel
+
+
+@njit(cache=True, nogil=True)
+def run_trial_ukf(model, umodel, k_begin, k_end, sf, si, z_seg, extra_seg, out, summ):
+    """Steps [k_begin, k_end) of one trial with the UKF baseline as the controlling
+    estimator (the arguments as :func:`run_trial`'s, plus ``umodel``).
+
+    Per step k: the sensors read y_k; the UKF corrects its prediction x̂_k|k−1 with y_k on the
+    usable rows (finite, not excluded by recovery, camera rows only with a camera model);
+    the NIS is tested against χ²_{1−α}(dof) and, in "on" mode outside the refractory window,
+    an alarm isolates a block and channel (:func:`ukf_block_isolation_into`); u_k = f* (PID
+    on the corrected estimate); the delayed command is applied; the UKF predicts x̂_k+1|k
+    with it (one Euler step of the arm per sigma point); the plant steps."""
+    ci, cf, rp, gp, goals, blocked, f_int, f_flt, f_ch, ctrl = model[:10]
+    sweep = model[14]
+    Wm, Wc, uf, q_diag, r_diag, thresholds = umodel
+    out_traj, out_F, out_res, out_fdi, out_alarm, out_mon, events = out
+    n = goals.shape[1]
+    m = 2
+    D = 2 * n + m
+    L = 2 * n
+    ns = 2 * L + 1
+    delay, integ = ci[CI_DELAY], ci[CI_INTEG]
+    cam_on, cam_period = ci[CI_CAM_ON] == 1, ci[CI_CAM_PERIOD]
+    cam_code, fdi_mode, split = ci[CI_CAM_MODEL], ci[CI_FDI], ci[CI_SPLIT]
+    recovery, refractory = ci[CI_RECOVERY], ci[CI_REFR]
+    use_cam = cam_code >= 0
+    dt = cf[0]
+    sig = cf[1:4]
+    dist = cf[7:10]
+    dominance = cf[11]
+    lam = uf[0]
+    nf = f_int.shape[0]
+    vec, u_hist, commands, held_f = state_views(sf, n, m, delay, nf)
+    q, dq, mu, mu_u, iota = vec[0], vec[1], vec[2], vec[4], vec[6]
+    x, P = ukf_state_views(sf, n, m, delay, nf)
+    excluded = si[SI_HELD + max(nf, 1) :]
+    held_set = si[SI_HELD : SI_HELD + max(nf, 1)]
+    # per-trial work buffers (allocated once per segment, never in the step loop)
+    w_k = np.empty(gp[0].shape[0])
+    clean, y = np.empty(D), np.empty(D)
+    g2, J2 = np.empty(m), np.empty((m, n))
+    X, Y, L_x = np.empty((ns, L)), np.empty((ns, L)), np.empty((L, L))
+    Z = np.zeros((ns, D))
+    used = np.empty(D, dtype=np.bool_)
+    nu, bnis, bdof = np.empty(D), np.empty(3), np.empty(3, dtype=np.int64)
+    idx_w, zhat_w, S_w, L_w, Pxz_w, K_w, KS_w, v_w = correct_workspace(L, D)
+    z_iso = np.zeros(D)
+    u_new, f_star, u_applied = np.empty(n), np.empty(n), np.empty(n)
+    max_events = events.shape[0]
+    for k in range(k_begin, k_end):
+        kz = k - k_begin
+        # 1. sensors
+        read_sensors_into(
+            k, q, dq, z_seg[kz], extra_seg[min(kz, extra_seg.shape[0] - 1)], sig, cam_on,
+            cam_period, rp, dist, f_int, f_flt, f_ch, held_f, held_set, dt, n, m, clean, y,
+            g2, J2,
+        )  # fmt: skip
+        goal = goals[k]
+        # 2. the correction of x̂_k|k−1 with y_k
+        cam_used = False
+        for r in range(D):
+            used[r] = (not excluded[r]) and (use_cam or r < 2 * n)
+            if r >= 2 * n and used[r] and np.isfinite(y[r]):
+                cam_used = True
+        if not sigma_points_into(x, P, lam, X, L_x):
+            raise FloatingPointError("UKF: the state covariance is not positive definite")
+        for i in range(ns):
+            for j in range(L):
+                Z[i, j] = X[i, j]
+            if cam_used:  # the camera columns are read only when a camera row is used
+                camera_model_into(cam_code, rp, dist, gp, X[i, :n], False, g2, J2, w_k)
+                for c in range(m):
+                    Z[i, 2 * n + c] = g2[c]
+        nis = ukf_correct_into(
+            x, P, X, Z, y, used, Wm, Wc, r_diag, x, P, nu, bnis, bdof, idx_w, zhat_w, S_w,
+            L_w, Pxz_w, K_w, KS_w, v_w,
+        )  # fmt: skip
+        dof = bdof[0] + bdof[1] + bdof[2]
+        if dof > 0 and np.isnan(nis):
+            raise FloatingPointError("UKF: the innovation covariance is not positive definite")
+        for j in range(L):
+            mu[j] = x[j]
+        # 3.-4. the NIS test, isolation and recovery
+        if fdi_mode >= 2:
+            thr = thresholds[dof]
+            norm = nis / thr
+            alarm = dof > 0 and nis > thr
+            kf = k if out_fdi.shape[2] > 1 else 0
+            out_fdi[0, 0, kf], out_fdi[0, 1, kf], out_fdi[0, 2, kf] = nis, thr, norm
+            out_fdi[0, 3, kf] = 1.0 if alarm else 0.0
+            out_alarm[k if out_alarm.shape[0] > 1 else 0] = alarm
+            stream_step(summ, 0, k, split, alarm, norm, norm, sweep)
+            stream_step(summ, 3, k, split, alarm, norm, norm, sweep)
+            if fdi_mode == 3 and alarm and k >= si[SI_REFR]:
+                sensor, channel = ukf_block_isolation_into(
+                    nu, bnis, bdof, idx_w, S_w, thresholds, n, m, dominance, z_iso
+                )
+                if sensor >= 0:
+                    si[SI_REFR] = k + refractory
+                    ne = si[SI_EVENTS]
+                    if ne < max_events:
+                        events[ne, 0], events[ne, 1], events[ne, 2] = k, sensor, channel
+                    si[SI_EVENTS] = ne + 1
+                    if recovery != 2:  # channel (0) or whole sensor (1)
+                        base = 0 if sensor == 0 else (n if sensor == 1 else 2 * n)
+                        width = m if sensor == 2 else n
+                        if channel < 0 or recovery == 1:
+                            for c in range(width):
+                                excluded[base + c] = True
+                        else:
+                            excluded[base + channel] = True
+        # 5. action u_k = f* on the corrected estimate, delayed command
+        uaic_action_into(ci, cf, rp, ctrl, mu, mu_u, iota, goal, u_new, f_star)
+        mu_u[:] = u_new
+        for j in range(delay, 0, -1):
+            commands[j] = commands[j - 1]
+        commands[0] = u_new
+        u_applied[:] = commands[delay]
+        # the prediction x̂_k+1|k with the applied torque
+        if not sigma_points_into(x, P, lam, X, L_x):
+            raise FloatingPointError("UKF: the state covariance is not positive definite")
+        for i in range(ns):
+            integrate_into(0, rp, X[i, :n], X[i, n:], u_applied, dt, Y[i, :n], Y[i, n:])
+        unscented_mean_cov_into(Y, Wm, Wc, q_diag, x, P)
+        # 7. record
+        if out_traj.shape[1] > 1:
+            for j in range(n):
+                out_traj[0, k, j] = q[j]
+                out_traj[1, k, j] = dq[j]
+                out_traj[2, k, j] = mu[j]
+                out_traj[3, k, j] = mu[n + j]
+                out_traj[4, k, j] = u_applied[j]
+                out_traj[5, k, j] = y[j]
+                out_traj[6, k, j] = y[n + j]
+            for c in range(m):
+                out_traj[7, k, c] = y[2 * n + c]
+        if out_F.shape[0] > 1:
+            out_F[k] = NAN
+        if out_res.shape[0] > 1:
+            for c in range(D):
+                out_res[k, c] = nu[c]
+        # 6. plant
+        if blocked[k]:
+            dq[:] = 0.0
+        else:
+            integrate_into(integ, rp, q, dq, u_applied, dt, q, dq)
+
+
+@njit(cache=True, nogil=True)
+def run_batch_ukf_kernel(model, umodel, k_begin, k_end, sf, si, z_seg, extra_seg, out, summ):
+    """:func:`run_batch_kernel` with the UKF baseline (:func:`run_trial_ukf`)."""
+    traj, F, res, fdi, alarm, mon, events = out
+    for b in range(sf.shape[0]):
+        run_trial_ukf(
+            model,
+            umodel,
+            k_begin,
+            k_end,
+            sf[b],
+            si[b],
+            z_seg[b],
+            extra_seg[b],
+            (traj[b], F[b], res[b], fdi[b], alarm[b], mon[b], events[b]),
+            summ[b],
+        )
 
 
 @njit(cache=True, nogil=True)

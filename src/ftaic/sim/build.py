@@ -41,6 +41,15 @@ class RunSetup:
     n_steps: int
     fdi: FDISystem | None = None
 
+    def for_scenario(self, s: Scenario) -> RunSetup:
+        """The same robot, controller, camera model and detector on another scenario that
+        differs only in its seed, targets, faults and disturbances (campaign trials): no GP,
+        controller or calibration is rebuilt."""
+        sensors, goals, blocked = schedule(s, self.robot)
+        return replace(
+            self, scenario=s, sensors=sensors, goals=goals, blocked=blocked, n_steps=s.n_steps
+        )
+
     def with_calibration(self, calibration: Calibration | None) -> RunSetup:
         """The same set-up with the detector's healthy moments (``None``: uncalibrated)."""
         return replace(self, fdi=build_fdi(self.scenario, self.robot, self.controller, calibration))
@@ -127,31 +136,11 @@ def build_controller(
     return UAIC(settings, camera, robot, free_energy=free_energy)
 
 
-def build_run(s: Scenario, source: str = "scenario", free_energy: bool = True) -> RunSetup:
-    """Build and check a run; an unstable gradient step is a ConfigError (SPEC §5).
-
-    ``free_energy=False`` skips evaluating F each step (Monte Carlo runs that need only
-    residuals and trajectories; the u-AIC then records F as NaN)."""
-    robot = make_robot(s.robot.model)
+def schedule(s: Scenario, robot: Robot) -> tuple[SensorSuite, np.ndarray, np.ndarray]:
+    """What changes from run to run of one set-up: the sensors with their scheduled faults,
+    the goal in force at each step and the steps the `block` disturbance holds the arm."""
     n, dt, steps = robot.n, s.simulation.dt, s.n_steps
     cam = s.sensors.camera
-    camera_model = build_camera_model(s, robot)
-    controller = build_controller(s, robot, camera_model, free_energy)
-    p = s.controller.precision
-    precision = SensoryPrecision.uniform(n, robot.task_dim, p.encoder, p.velocity, p.camera)
-    stability = controller.stability_number(robot.max_task_jacobian_gram_eigenvalue(), precision)
-    if stability >= 2.0:
-        raise ConfigError(
-            f"{source}: controller.kappa_mu: got {s.controller.kappa_mu!r}; the belief gradient "
-            f"step is unstable (dt·kappa_mu·lambda_max(H) = {stability:.2f} >= 2): lower "
-            "kappa_mu, dt or the precisions"
-        )
-    if stability >= 1.0:
-        warnings.warn(
-            f"{source}: dt·kappa_mu·lambda_max(H) = {stability:.2f} >= 1: the belief update "
-            "oscillates; lower kappa_mu or the precisions",
-            stacklevel=2,
-        )
     faults = tuple(
         ScheduledFault(
             sensor=f.sensor,
@@ -185,6 +174,34 @@ def build_run(s: Scenario, source: str = "scenario", free_energy: bool = True) -
     for d in s.disturbances:
         k0 = s.step_of(d.t_start)
         blocked[k0 : s.step_of(d.t_start + d.duration)] = True
+    return sensors, goals, blocked
+
+
+def build_run(s: Scenario, source: str = "scenario", free_energy: bool = True) -> RunSetup:
+    """Build and check a run; an unstable gradient step is a ConfigError (SPEC §5).
+
+    ``free_energy=False`` skips evaluating F each step (Monte Carlo runs that need only
+    residuals and trajectories; the u-AIC then records F as NaN)."""
+    robot = make_robot(s.robot.model)
+    n, steps = robot.n, s.n_steps
+    camera_model = build_camera_model(s, robot)
+    controller = build_controller(s, robot, camera_model, free_energy)
+    p = s.controller.precision
+    precision = SensoryPrecision.uniform(n, robot.task_dim, p.encoder, p.velocity, p.camera)
+    stability = controller.stability_number(robot.max_task_jacobian_gram_eigenvalue(), precision)
+    if stability >= 2.0:
+        raise ConfigError(
+            f"{source}: controller.kappa_mu: got {s.controller.kappa_mu!r}; the belief gradient "
+            f"step is unstable (dt·kappa_mu·lambda_max(H) = {stability:.2f} >= 2): lower "
+            "kappa_mu, dt or the precisions"
+        )
+    if stability >= 1.0:
+        warnings.warn(
+            f"{source}: dt·kappa_mu·lambda_max(H) = {stability:.2f} >= 1: the belief update "
+            "oscillates; lower kappa_mu or the precisions",
+            stacklevel=2,
+        )
+    sensors, goals, blocked = schedule(s, robot)
     setup = RunSetup(s, robot, sensors, controller, precision, goals, blocked, steps)
     if s.fdi.enabled:
         setup = setup.with_calibration(None)

@@ -160,6 +160,7 @@ def run_batch(
         extra["events"] = np.array([None] * B, dtype=object)
         for i, trial_events in enumerate(events):
             extra["events"][i] = trial_events
+        extra["event_count"] = np.array([len(e) for e in events], dtype=np.int64)
     return SimulationResult(
         t=np.arange(K, dtype=float) * dt,
         goal=np.broadcast_to(setup.goals, (B, K, n)).copy(),

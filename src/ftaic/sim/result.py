@@ -57,7 +57,7 @@ class SimulationResult:
             scenario_name=self.scenario_name,
             controller=self.controller,
             wall_time_s=self.wall_time_s,
-            extra={k: v[i] if isinstance(v, np.ndarray) else v for k, v in self.extra.items()},
+            extra={k: _trial_of(v, i) for k, v in self.extra.items()},
         )
 
     def to_frame(self, every: int = 1) -> pd.DataFrame:
@@ -105,3 +105,12 @@ class SimulationResult:
         for k, sensor, channel in self.extra.get("events", []) or []:
             col[k] = SENSOR_NAMES[sensor] + ("" if channel < 0 else f":{channel}")
         return col
+
+
+def _trial_of(value: Any, i: int) -> Any:
+    """Trial i of a per-trial extra (arrays, and summaries with a ``trial`` method)."""
+    if isinstance(value, np.ndarray):
+        return value[i]
+    if hasattr(value, "trial"):
+        return value.trial(i)
+    return value

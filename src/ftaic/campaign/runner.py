@@ -1,0 +1,319 @@
+"""Run a campaign: calibrate each variant, run the trials on an executor, keep every result.
+
+Executors: local processes (default), a Dask cluster (``dask="tcp://host:8786"``) or a
+Dask LocalCluster (``dask="local:N"``). Work goes out in chunks of :data:`CHUNK` trials; each
+finished chunk is written at once as ``parts/part-<first>-<last>.parquet`` (to a temporary
+name, then renamed, so a killed run leaves only whole parts). ``resume=True`` skips the trials
+already in the parts; at the end the parts are merged into ``trials.parquet``, sorted by trial
+and variant. Trial i depends only on (campaign seed, i), and the calibrations only on the
+campaign, so the executor, the number of workers and interruptions do not change a number.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import pickle
+from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ftaic.campaign.calibration import (
+    VariantCalibration,
+    calibrate_variant,
+    calibration_key,
+    needs_calibration,
+    to_jsonable,
+    variant_setup,
+)
+from ftaic.campaign.spec import Campaign
+from ftaic.errors import ConfigError
+
+CHUNK = 4
+Progress = Callable[[str, int, int], None]
+_WORKER: dict[str, Any] = {}  # per worker process: the campaign's variant set-ups
+
+
+def campaign_hash(campaign: Campaign) -> str:
+    """What the results depend on: the campaign file's content, the trial count aside."""
+    text = campaign.with_trials(1).to_toml()
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+# -- work run in the workers -------------------------------------------------------------
+
+
+def _calibrate_job(campaign: Campaign, name: str) -> VariantCalibration:
+    variant = campaign.variant(name)
+    base = variant_setup(campaign, variant, None)
+    return calibrate_variant(campaign, variant, base)
+
+
+def _setups(campaign: Campaign, calibrations: dict[str, VariantCalibration | None]) -> dict:
+    key = campaign_hash(campaign)
+    if _WORKER.get("key") != key:
+        _WORKER["setups"] = {
+            v.name: variant_setup(campaign, v, calibrations.get(v.name)) for v in campaign.variants
+        }
+        _WORKER["key"] = key
+    return _WORKER["setups"]
+
+
+def _trials_job(
+    campaign: Campaign, calibrations: dict[str, VariantCalibration | None], indices: list[int]
+) -> list[dict[str, Any]]:
+    from ftaic.campaign.trial import run_trial_index
+
+    setups = _setups(campaign, calibrations)
+    rows: list[dict[str, Any]] = []
+    for i in indices:
+        rows.extend(run_trial_index(campaign, i, setups))
+    return rows
+
+
+# -- executors ---------------------------------------------------------------------------
+
+
+class _Local:
+    """Processes on this machine (fork: the parent's imports and numba cache are shared)."""
+
+    def __init__(self, workers: int) -> None:
+        import multiprocessing as mp
+
+        self.workers = workers
+        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"))
+
+    def submit(self, fn, *args) -> Future:  # noqa: ANN001
+        return self.pool.submit(fn, *args)
+
+    def as_completed(self, futures: list) -> Iterator:
+        return as_completed(futures)
+
+    def share(self, value: Any) -> Any:
+        return value
+
+    def close(self, cancel: bool = False) -> None:
+        procs = list((getattr(self.pool, "_processes", None) or {}).values())
+        self.pool.shutdown(wait=not cancel, cancel_futures=cancel)
+        if cancel:  # the running chunks are lost anyway: do not wait for them
+            for p in procs:
+                p.terminate()
+
+
+class _Dask:
+    """A Dask distributed client: ``local:N`` starts a LocalCluster of N processes."""
+
+    def __init__(self, address: str) -> None:
+        from dask.distributed import Client, LocalCluster
+
+        self.cluster = None
+        if address.startswith("local:"):
+            try:
+                n = int(address.split(":", 1)[1])
+            except ValueError:
+                raise ConfigError(
+                    f"--dask: got {address!r}; expected local:N (N workers) or tcp://host:port"
+                ) from None
+            self.cluster = LocalCluster(
+                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None
+            )
+            self.client = Client(self.cluster)
+        else:
+            try:
+                self.client = Client(address, timeout=10)
+            except OSError as exc:
+                raise ConfigError(
+                    f"--dask: cannot reach the scheduler at {address!r} ({exc}); start one with "
+                    "`dask scheduler` or use --dask local:N"
+                ) from None
+        self.workers = len(self.client.scheduler_info().get("workers", {})) or 1
+
+    def submit(self, fn, *args):  # noqa: ANN001
+        return self.client.submit(fn, *args, pure=False)
+
+    def as_completed(self, futures: list) -> Iterator:
+        from dask.distributed import as_completed as dask_completed
+
+        return iter(dask_completed(futures))
+
+    def share(self, value: Any) -> Any:
+        return self.client.scatter(value, broadcast=True)
+
+    def close(self, cancel: bool = False) -> None:
+        if cancel:
+            self.client.cancel(list(self.client.futures.values()) if self.client.futures else [])
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+
+# -- the run -----------------------------------------------------------------------------
+
+
+def _part_name(indices: list[int]) -> str:
+    return f"part-{indices[0]:06d}-{indices[-1]:06d}.parquet"
+
+
+def finished_trials(out: Path) -> set[int]:
+    """Trials whose rows are in the part files (every variant of a trial is in one part)."""
+    done: set[int] = set()
+    for part in sorted((out / "parts").glob("part-*.parquet")):
+        done.update(int(i) for i in pd.read_parquet(part, columns=["trial"])["trial"].unique())
+    return done
+
+
+def _write_part(out: Path, indices: list[int], rows: list[dict[str, Any]]) -> None:
+    path = out / "parts" / _part_name(indices)
+    tmp = path.with_suffix(".tmp")
+    pd.DataFrame(rows).to_parquet(tmp, index=False)
+    os.replace(tmp, path)
+
+
+def merge_parts(out: Path, campaign: Campaign) -> pd.DataFrame:
+    """All parts → one table, one row per (trial, variant), trials < count, sorted."""
+    frames = [pd.read_parquet(p) for p in sorted((out / "parts").glob("part-*.parquet"))]
+    if not frames:
+        raise ConfigError(f"{out}: no finished trials to merge")
+    df = pd.concat(frames, ignore_index=True)
+    df = df[df["trial"] < campaign.trials.count]
+    order = {v.name: j for j, v in enumerate(campaign.variants)}
+    df = df.assign(_v=df["variant"].map(order)).sort_values(["trial", "_v"], kind="stable")
+    df = df.drop_duplicates(["trial", "variant"]).drop(columns="_v").reset_index(drop=True)
+    first = ["trial", "variant"]
+    return canonical(df[first + [c for c in df.columns if c not in first]])
+
+
+INT_COLUMNS = ("trial", "seed", "goal_changes")
+STR_COLUMNS = frozenset(
+    (
+        "variant",
+        "status",
+        "error",
+        "fault_sensor",
+        "fault_kind",
+        "fault_channels",
+        "isolated_sensor",
+    )
+)
+BOOL_COLUMNS = frozenset(
+    ("healthy", "moving", "blocked", "detected", "observable", "isolation_correct", "fa_run")
+) | {"fa_run_test", "settled", "diverged"}
+
+
+def canonical(df: pd.DataFrame) -> pd.DataFrame:
+    """One dtype per column whatever the parts held (an all-missing column in one part must
+    not change the merged table): ints, strings (NaN when missing), nullable booleans,
+    floats (NaN when missing)."""
+    out = {}
+    for col in df.columns:
+        s = df[col]
+        if col in INT_COLUMNS:
+            out[col] = s.astype("int64")
+        elif col in STR_COLUMNS:
+            out[col] = s.astype(pd.StringDtype(na_value=np.nan))  # as parquet reads it back
+        elif col in BOOL_COLUMNS or col.startswith("fa_run_test_a"):
+            out[col] = s.astype("boolean")
+        else:
+            out[col] = pd.to_numeric(s, errors="coerce").astype("float64")
+    return pd.DataFrame(out)
+
+
+def _prepare_out(out: Path, campaign: Campaign, resume: bool) -> None:
+    manifest = out / "manifest.json"
+    key = campaign_hash(campaign)
+    if out.exists() and any((out / "parts").glob("part-*.parquet")) and not resume:
+        raise ConfigError(
+            f"--out: {out} already holds results; pass --resume to continue it or choose "
+            "another directory"
+        )
+    if resume and manifest.exists():
+        old = json.loads(manifest.read_text()).get("campaign_hash")
+        if old != key:
+            raise ConfigError(
+                f"--resume: {out} holds results of a different campaign (hash {old}, this "
+                f"file {key}); use another --out"
+            )
+    (out / "parts").mkdir(parents=True, exist_ok=True)
+    (out / "calibration").mkdir(exist_ok=True)
+    manifest.write_text(json.dumps({"campaign": campaign.name, "campaign_hash": key}) + "\n")
+    (out / "campaign.toml").write_text(campaign.to_toml())
+
+
+def run_campaign(
+    campaign: Campaign,
+    out: Path,
+    workers: int | None = None,
+    dask: str | None = None,
+    resume: bool = False,
+    progress: Progress | None = None,
+) -> pd.DataFrame:
+    """Calibrate, run every pending trial, merge: returns the trials table (also written to
+    ``out/trials.parquet``). KeyboardInterrupt stops cleanly: finished parts are kept."""
+    out = Path(out)
+    _prepare_out(out, campaign, resume)
+    executor: _Local | _Dask
+    if dask:
+        executor = _Dask(dask)
+    else:
+        executor = _Local(max(1, workers if workers is not None else (os.cpu_count() or 1)))
+    try:
+        calibrations = _calibrations(campaign, out, executor, progress)
+        shared = executor.share(calibrations)
+        done = finished_trials(out) if resume else set()
+        pending = [i for i in range(campaign.trials.count) if i not in done]
+        chunks = [pending[j : j + CHUNK] for j in range(0, len(pending), CHUNK)]
+        total, finished = campaign.trials.count, campaign.trials.count - len(pending)
+        if progress:
+            progress("trials", finished, total)
+        futures = {executor.submit(_trials_job, campaign, shared, c): c for c in chunks}
+        for fut in executor.as_completed(list(futures)):
+            indices = futures[fut]
+            _write_part(out, indices, fut.result())
+            finished += len(indices)
+            if progress:
+                progress("trials", finished, total)
+    except KeyboardInterrupt:
+        executor.close(cancel=True)
+        raise
+    executor.close()
+    df = merge_parts(out, campaign)
+    df.to_parquet(out / "trials.parquet", index=False)
+    return df
+
+
+def _calibrations(
+    campaign: Campaign, out: Path, executor: _Local | _Dask, progress: Progress | None
+) -> dict[str, VariantCalibration | None]:
+    """One calibration per calibration key, cached in ``out/calibration``."""
+    keys = {v.name: calibration_key(campaign, v) for v in campaign.variants}
+    wanted = {keys[v.name]: v.name for v in campaign.variants if needs_calibration(campaign, v)}
+    found: dict[str, VariantCalibration] = {}
+    jobs = {}
+    for key, name in wanted.items():
+        path = out / "calibration" / f"{key}.pkl"
+        if path.exists():
+            found[key] = pickle.loads(path.read_bytes())
+        else:
+            jobs[executor.submit(_calibrate_job, campaign, name)] = key
+    done = len(found)
+    if progress and wanted:
+        progress("calibration", done, len(wanted))
+    for fut in executor.as_completed(list(jobs)):
+        key = jobs[fut]
+        found[key] = fut.result()
+        (out / "calibration" / f"{key}.pkl").write_bytes(pickle.dumps(found[key]))
+        done += 1
+        if progress:
+            progress("calibration", done, len(wanted))
+    record = {v.name: {"key": keys[v.name]} for v in campaign.variants}
+    for v in campaign.variants:
+        vc = found.get(keys[v.name])
+        if vc is not None:
+            record[v.name].update(to_jsonable(vc))
+    (out / "calibration" / "calibration.json").write_text(json.dumps(record, indent=2) + "\n")
+    return {v.name: found.get(keys[v.name]) for v in campaign.variants}

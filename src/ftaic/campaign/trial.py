@@ -1,0 +1,202 @@
+"""One campaign trial run by every variant, and its metrics (one row per variant).
+
+Metrics (issue #5; SPEC §9 and §12), all from the fast path's streamed detector summary and
+the recorded trajectories of that one run:
+
+- false alarms on the healthy part (every step of a healthy trial; the steps before onset of a
+  fault trial): alarm steps, tested steps, the per-step rate, and whether the run had any
+  (per-run); the per-step rate the plain Chebyshev threshold gives at each α' of
+  :data:`ALPHAS` (``fa_step_a<α'>``, from the sweep counts);
+- detection: an alarm between onset and the fault's end + :data:`DETECTION_GRACE_S`; the delay
+  from onset and from observability (a freeze: when the joint has left the frozen value by
+  3σ, SPEC §9);
+- isolation: the first isolation event at or after onset, and whether its sensor (and
+  channel, where one channel was faulty and one was isolated) is right;
+- e_ss (tracking, μ_d − q, and belief, μ_q − q) of the last target, the belief RMSE over
+  the run and after onset, settling time, overshoot and peak torque;
+- ``max_ratio_pre`` / ``max_ratio_post``: the largest statistic/threshold ratio before and
+  after onset, for detection vs false-alarm curves (sweeping the threshold by a factor).
+"""
+
+from __future__ import annotations
+
+import traceback
+from typing import Any
+
+import numpy as np
+
+from ftaic import metrics
+from ftaic.campaign.sampling import Trial, sample_trial, trial_scenario
+from ftaic.campaign.spec import Campaign, Variant
+from ftaic.diagnosis.evaluation import isolation_correct, observable_step
+from ftaic.diagnosis.fdi import SENSOR_NAMES
+from ftaic.diagnosis.isolation import WHOLE_SENSOR
+from ftaic.sim.build import RunSetup
+
+#: α' of the per-step false-alarm sweep (the plain Chebyshev threshold n_r/α')
+ALPHAS = (0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2)
+#: an alarm up to this long after a fault ends still counts as its detection
+DETECTION_GRACE_S = 0.2
+RECORD = ("q", "dq", "mu_q", "u", "y_q", "y_dq")
+
+
+def alpha_key(a: float) -> str:
+    return f"fa_step_a{a:g}"
+
+
+def trial_columns(trial: Trial) -> dict[str, Any]:
+    """What the trial is, for the row: fault, timing, goals, disturbance."""
+    f = trial.fault
+    return {
+        "trial": trial.index,
+        "seed": trial.seed,
+        "healthy": trial.healthy,
+        "fault_sensor": None if f is None else f["sensor"],
+        "fault_kind": "healthy" if f is None else f["kind"],
+        "fault_channels": None if f is None else ",".join(str(c) for c in f["channels"]),
+        "fault_t_start": None if f is None else float(f["t_start"]),
+        "fault_t_end": None if f is None or f.get("t_end") is None else float(f["t_end"]),
+        "fault_magnitude": None
+        if f is None
+        else next((float(f[k]) for k in ("value", "rate", "sigma") if f.get(k) is not None), None),
+        "moving": trial.moving,
+        "goal_changes": len(trial.targets) - 1,
+        "blocked": bool(trial.disturbances),
+    }
+
+
+def run_variant(
+    campaign: Campaign, variant: Variant, setup: RunSetup, trial: Trial
+) -> dict[str, Any]:
+    """One variant on one trial: a metrics row (status "ok"), or "failed" with the error."""
+    row: dict[str, Any] = {"variant": variant.name}
+    try:
+        s = trial_scenario(campaign, variant, trial)
+        row.update(_metrics(campaign, variant, setup.for_scenario(s), trial))
+        row["status"], row["error"] = "ok", None
+    except Exception as exc:  # noqa: BLE001 - a failed trial is recorded, the campaign goes on
+        last = traceback.extract_tb(exc.__traceback__)[-1]
+        row["status"] = "failed"
+        row["error"] = f"{type(exc).__name__}: {exc} ({last.filename}:{last.lineno})"[:500]
+    return row
+
+
+def run_trial_index(
+    campaign: Campaign, i: int, setups: dict[str, RunSetup]
+) -> list[dict[str, Any]]:
+    """Trial i by every variant, on the same noise, goals and fault (paired)."""
+    trial = sample_trial(campaign, i)
+    head = trial_columns(trial)
+    return [{**head, **run_variant(campaign, v, setups[v.name], trial)} for v in campaign.variants]
+
+
+def _detector_only(setup: RunSetup, sweep: list[float]) -> dict[str, Any]:
+    """A healthy trial again with the detector alone (fdi "test": no isolation, no recovery
+    acting on the loop): the false-alarm rates the Chebyshev bound speaks about."""
+    from ftaic.fast.driver import run_batch_fast
+
+    r = run_batch_fast(
+        setup, [setup.scenario.simulation.seed], fdi_mode="test", record=(), workers=1,
+        fdi_steps=False, sweep=sweep,
+    )  # fmt: skip
+    summary = r.extra["fdi_stream"]
+    tested = float(summary.tested_steps()[0])
+    n_fa = float(summary.alarm_steps()[0])
+    out: dict[str, Any] = {
+        "fa_rate_step_test": n_fa / tested if tested else np.nan,
+        "fa_run_test": bool(n_fa > 0),
+    }
+    for a, c in zip(ALPHAS, summary.sweep_counts()[0], strict=True):
+        out[f"fa_step_test_a{a:g}"] = float(c) / tested if tested else np.nan
+    if setup.scenario.fdi.run_level == "none":  # the alarm level is 1: ratio = d²/(n_r/α)
+        # any alarm in the run at α' ⇔ its largest normalised statistic exceeds α/α'
+        for a, level in zip(ALPHAS, sweep, strict=True):
+            out[f"fa_run_test_a{a:g}"] = bool(float(summary.max_ratio()[0]) > level)
+    return out
+
+
+def _metrics(campaign: Campaign, variant: Variant, setup: RunSetup, trial: Trial) -> dict:
+    from ftaic.fast.driver import run_batch_fast
+
+    s = setup.scenario
+    dt, K = s.simulation.dt, setup.n_steps
+    alpha = s.fdi.alpha
+    sweep = [alpha / a for a in ALPHAS]
+    kwargs: dict[str, Any] = {}
+    if variant.kind == "ukf":
+        from ftaic.baselines.ukf import UKFSettings
+
+        kwargs["ukf"] = UKFSettings()
+    fdi_on = s.fdi.enabled
+    r = run_batch_fast(
+        setup,
+        [s.simulation.seed],
+        fdi_mode="on" if fdi_on else "off",
+        record=RECORD,
+        workers=1,
+        fdi_steps=False,
+        sweep=sweep,
+        **kwargs,
+    ).trial(0)
+    out: dict[str, Any] = {}
+    k0 = K if trial.fault is None else s.step_of(trial.fault["t_start"])
+    summary = r.extra.get("fdi_stream")
+    if summary is not None:
+        tested = float(summary.tested_steps()[0])
+        n_fa = float(summary.alarm_steps()[0])
+        out["fa_steps"], out["tested_steps"] = n_fa, tested
+        out["fa_rate_step"] = n_fa / tested if tested else np.nan
+        out["fa_run"] = bool(n_fa > 0)
+        counts = summary.sweep_counts()[0]
+        for a, c in zip(ALPHAS, counts, strict=True):
+            out[alpha_key(a)] = float(c) / tested if tested else np.nan
+        out["max_ratio_pre"] = float(summary.max_ratio()[0])
+        out["max_ratio_post"] = float(summary.max_ratio(post=True)[0])
+        first_post = int(summary.first_alarm(post=True)[0])
+    else:
+        first_post = -1
+    events = list(r.extra.get("events") or [])
+    n_events = int(r.extra.get("event_count", len(events)))
+    if trial.fault is not None:
+        f = trial.fault
+        k_end = K if f.get("t_end") is None else s.step_of(f["t_end"])
+        grace = round(DETECTION_GRACE_S / dt)
+        detected = 0 <= first_post < k_end + grace
+        k_obs = observable_step(r, s, 0)
+        out["detected"] = bool(detected)
+        out["observable"] = k_obs is not None
+        out["delay_s"] = (first_post - k0) * dt if detected else np.nan
+        out["delay_obs_s"] = (
+            (first_post - k_obs) * dt
+            if detected and k_obs is not None and first_post >= k_obs
+            else np.nan
+        )
+        iso = next(((k, sc, ch) for k, sc, ch in events if k >= k0), None)
+        out["isolated_sensor"] = None if iso is None else SENSOR_NAMES[iso[1]]
+        out["isolated_channel"] = None if iso is None or iso[2] == WHOLE_SENSOR else int(iso[2])
+        out["isolation_correct"] = (
+            None
+            if iso is None
+            else bool(isolation_correct(f["sensor"], list(f["channels"]), r.n, iso[1], iso[2]))
+        )
+        out["isolation_delay_s"] = np.nan if iso is None else (iso[0] - k0) * dt
+    if trial.healthy and fdi_on and variant.kind == "scenario" and s.fdi.method == "chebyshev":
+        out.update(_detector_only(setup, sweep))
+    out["events"] = n_events
+    out["false_isolations"] = sum(1 for k, _, _ in events if k < k0)
+    e_ss = metrics.steady_state_error(r)[-1]
+    e_b = metrics.steady_state_belief_error(r)[-1]
+    out["e_ss"] = float(np.max(np.abs(e_ss)))
+    out["e_ss_belief"] = float(np.max(np.abs(e_b)))
+    out["rmse_belief"] = float(np.max(metrics.belief_rmse(r)))
+    out["rmse_belief_post"] = (
+        float(np.max(metrics.belief_rmse(r, k0))) if trial.fault is not None else np.nan
+    )
+    settle = [t for row in metrics.settling_times(r) for t in row]
+    settled = [t for t in settle if t is not None]
+    out["settled"] = len(settled) == len(settle)
+    out["settling_time"] = float(max(settled)) if out["settled"] and settled else np.nan
+    out["overshoot_pct"] = float(max(max(row) for row in metrics.overshoot_pct(r)))
+    out["peak_torque"] = float(np.max(np.abs(r.u)))
+    out["diverged"] = not bool(np.all(np.isfinite(r.q)))
+    return out

@@ -1,0 +1,153 @@
+"""`ftaic campaign`: reproducible trials whatever the count, executor or interruptions."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from ftaic.campaign.runner import run_campaign
+from ftaic.campaign.spec import load_campaign
+from ftaic.campaign.summary import summarize, write_outputs
+
+TINY = Path(__file__).parent / "data" / "tiny_campaign.toml"
+
+
+def _run(tmp: Path, name: str, trials: int, **kwargs) -> pd.DataFrame:
+    c = load_campaign(TINY).with_trials(trials)
+    return run_campaign(c, tmp / name, **kwargs)
+
+
+FULL = 24  # trials of the uninterrupted reference run (6 parts of 4)
+
+
+@pytest.fixture(scope="module")
+def six(tmp_path_factory) -> tuple[Path, pd.DataFrame]:
+    """The uninterrupted reference: 24 trials on 2 local processes (folder "six")."""
+    tmp = tmp_path_factory.mktemp("campaign")
+    return tmp, _run(tmp, "six", FULL, workers=2)
+
+
+def test_table_has_one_row_per_trial_and_variant(six):
+    _, df = six
+    assert list(df.columns[:2]) == ["trial", "variant"]
+    assert len(df) == FULL * 2
+    assert sorted(set(zip(df.trial, df.variant, strict=True))) == sorted(
+        (i, v) for i in range(FULL) for v in ("uaic_dyn", "aic_static")
+    )
+    assert (df.status == "ok").all(), df[df.status != "ok"][["trial", "variant", "error"]]
+    assert df.healthy.sum() == 2 * FULL // 3  # trials 2, 5, 8, ... (healthy_every = 3)
+    fault = df[~df.healthy]
+    assert fault.detected.notna().all() and fault.delay_s.notna().any()
+
+
+def test_first_trials_do_not_depend_on_the_count_or_the_workers(six, tmp_path):
+    _, full = six
+    df6 = _run(tmp_path, "first", 6, workers=1)
+    pd.testing.assert_frame_equal(df6, full[full.trial < 6].reset_index(drop=True))
+
+
+def test_dask_local_cluster_gives_the_local_results(six, tmp_path):
+    pytest.importorskip("dask.distributed")
+    _, full = six
+    df = _run(tmp_path, "dask", 6, dask="local:2")
+    pd.testing.assert_frame_equal(df, full[full.trial < 6].reset_index(drop=True))
+
+
+def _cli(out: Path, *extra: str) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "ftaic", "campaign", str(TINY), "--out", str(out), *extra]
+    return subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+def test_interrupted_then_resumed_equals_uninterrupted(six, tmp_path, sig):
+    _, full = six
+    out = tmp_path / "killed"
+    proc = _cli(out, "--workers", "1", "--trials", str(FULL))
+    deadline = time.time() + 240
+    while not list((out / "parts").glob("part-*.parquet")):  # half-way: the first part
+        assert proc.poll() is None, proc.communicate()
+        assert time.time() < deadline, "no part written"
+        time.sleep(0.2)
+    os.killpg(proc.pid, sig)  # the whole group, as Ctrl-C in a terminal or a lost machine
+    _, err = proc.communicate(timeout=120)
+    if sig == signal.SIGINT:
+        assert proc.returncode == 130, err
+        assert "--resume" in err
+    parts = list((out / "parts").glob("part-*.parquet"))
+    assert 1 <= len(parts) < FULL // 4, "not interrupted half-way"
+    assert not list((out / "parts").glob("*.tmp"))
+    resume = ["--resume", "--trials", str(FULL)]
+    again = subprocess.run(
+        [sys.executable, "-m", "ftaic", "campaign", str(TINY), "--out", str(out), *resume],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert again.returncode == 0, again.stderr
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "trials.parquet"), full)
+
+
+def test_an_existing_folder_needs_resume(six):
+    tmp, _ = six
+    res = subprocess.run(
+        [sys.executable, "-m", "ftaic", "campaign", str(TINY), "--out", str(tmp / "six")],
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 2
+    assert res.stderr.count("\n") == 1 and "--resume" in res.stderr
+
+
+def test_a_trial_that_raises_is_recorded_and_the_campaign_goes_on(tmp_path, monkeypatch):
+    from ftaic.campaign import trial as trial_module
+
+    real = trial_module._metrics
+
+    def flaky(campaign, variant, setup, trial):
+        if trial.index == 1 and variant.name == "uaic_dyn":
+            raise RuntimeError("boom")
+        return real(campaign, variant, setup, trial)
+
+    monkeypatch.setattr(trial_module, "_metrics", flaky)
+    df = _run(tmp_path, "flaky", 3, workers=1)  # fork: the workers inherit the patch
+    bad = df[df.status == "failed"]
+    assert list(zip(bad.trial, bad.variant, strict=True)) == [(1, "uaic_dyn")]
+    assert "RuntimeError: boom" in bad.error.iloc[0]
+    assert bad.seed.iloc[0] == df[df.trial == 1].seed.iloc[1]  # its seed is kept
+    assert (df[df.status != "failed"].status == "ok").all()
+
+
+def test_summary_and_report(six):
+    tmp, df = six
+    c = load_campaign(TINY)
+    out = tmp / "six"
+    summary = write_outputs(out, df, c, {"executor": "test"})
+    assert set(summary.variant) == {"uaic_dyn", "aic_static"}
+    healthy = summary[summary.fault_kind == "healthy"].set_index("variant")
+    assert (healthy.fa_run_n == FULL // 3).all()
+    assert 0 <= healthy.loc["uaic_dyn", "fa_run_low"] <= healthy.loc["uaic_dyn", "fa_run_high"]
+    rows = summarize(df, c).set_index(["variant", "fault_kind"])
+    k = rows.loc[("uaic_dyn", "all"), "detected_k"]
+    assert k == df[(df.variant == "uaic_dyn") & ~df.healthy].detected.sum()
+    text = (out / "report.md").read_text()
+    for heading in ("False alarms on healthy trials", "Detection rate", "Isolation accuracy"):
+        assert heading in text
+    assert (out / "summary.csv").exists()
+    assert all(
+        (out / "figures" / f).exists()
+        for f in (
+            "fa_vs_alpha.png",
+            "delay_distributions.png",
+            "detection_vs_false_alarm.png",
+            "isolation_confusion.png",
+        )
+    )
