@@ -17,6 +17,7 @@ import math
 import numpy as np
 from numba import njit
 
+from ftaic.fast.jit import hot
 from ftaic.fast.ukf_kernels import (
     correct_workspace,
     sigma_points_into,
@@ -27,11 +28,24 @@ from ftaic.fast.ukf_kernels import (
 NAN = np.nan
 BIG = 1.7976931348623157e308  # np.nan_to_num's replacement for +inf
 
+
+@hot
+def copy_into(dst, src):
+    for i in range(dst.shape[0]):
+        dst[i] = src[i]
+
+
+@hot
+def fill(dst, value):
+    for i in range(dst.shape[0]):
+        dst[i] = value
+
+
 # -- robot: planar 2-DOF (ftaic.robots.planar2dof), on scalars -------------------------
 # rp = [I1z, I2z, m1, m2, L1, L2, Lg1, Lg2, g, d1, d2]
 
 
-@njit(cache=True)
+@hot
 def gravity_torque2(rp, q0, q1):
     """G(q) (Planar2DOF.gravity)."""
     c1, c12 = math.cos(q0), math.cos(q0 + q1)
@@ -40,7 +54,7 @@ def gravity_torque2(rp, q0, q1):
     return g0, g1
 
 
-@njit(cache=True)
+@hot
 def forward_dynamics2(rp, q0, q1, dq0, dq1, u0, u1):
     """q̈ = M(q)⁻¹ (u − C(q, q̇) q̇ − D q̇ − G(q)) by Cholesky (Robot.forward_dynamics,
     robots.base.cholesky_solve), in the reference's order of operations."""
@@ -68,7 +82,7 @@ def forward_dynamics2(rp, q0, q1, dq0, dq1, u0, u1):
     return x0, x1
 
 
-@njit(cache=True)
+@hot
 def integrate_into(code, rp, q, dq, u, dt, q_out, dq_out):
     """euler (0), semi_implicit (1), rk4 (2): robots.integrators; q_out/dq_out may be q/dq."""
     q0, q1, v0, v1, u0, u1 = q[0], q[1], dq[0], dq[1], u[0], u[1]
@@ -102,7 +116,7 @@ def integrate_into(code, rp, q, dq, u, dt, q_out, dq_out):
 # -- camera: distortion, exact map, GP (sensors.camera, gp) ------------------------------
 
 
-@njit(cache=True)
+@hot
 def exact_camera_into(rp, dist, q, want_jac, g, J):
     """y_v = p (1 + K1 r² + K2 r⁴ + K3 r⁶) of the end effector p(q) (DistortedCamera)."""
     s1, c1 = math.sin(q[0]), math.cos(q[0])
@@ -128,7 +142,7 @@ def exact_camera_into(rp, dist, q, want_jac, g, J):
     J[1, 1] = d10 * f01 + d11 * f11
 
 
-@njit(cache=True)
+@hot
 def gp_camera_into(X, alpha, alpha_x, theta, signal_var, y_mean, y_scale, q, want_jac, g, J, k):
     """GPCameraModel.mean / mean_and_jacobian: k_i = σ_f² exp(−½ Σ_j θ_j (q_j − X_ij)²),
     g = ȳ + s kᵀα, ∂g/∂q_j = −s θ_j (q_j kᵀα − kᵀα_x,j); ``k`` is an N-buffer."""
@@ -155,7 +169,7 @@ def gp_camera_into(X, alpha, alpha_x, theta, signal_var, y_mean, y_scale, q, wan
                 J[o, j] = 0.0
 
 
-@njit(cache=True)
+@hot
 def gp_table_into(low, step, nodes, q, want_jac, g, J):
     """TabulatedGP.mean_and_jacobian inside the box (bicubic Hermite); False outside."""
     G = nodes.shape[0]
@@ -222,7 +236,7 @@ def gp_table_into(low, step, nodes, q, want_jac, g, J):
     return True
 
 
-@njit(cache=True)
+@hot
 def camera_model_into(cam_code, rp, dist, gp, q, want_jac, g, J, k):
     """The controller's observation model g(q) and ∂g/∂q: 0 GP, 2 tabulated GP (exact GP
     outside its box), 1 exact camera, −1 none (zeros)."""
@@ -234,8 +248,9 @@ def camera_model_into(cam_code, rp, dist, gp, q, want_jac, g, J, k):
     elif cam_code == 1:
         exact_camera_into(rp, dist, q, want_jac, g, J)
     else:
-        g[:] = 0.0
-        J[:, :] = 0.0
+        fill(g, 0.0)
+        for o in range(J.shape[0]):
+            fill(J[o], 0.0)
 
 
 # -- sensors and faults (sensors.suite, sensors.faults) ---------------------------------
@@ -243,7 +258,7 @@ def camera_model_into(cam_code, rp, dist, gp, q, want_jac, g, J, k):
 # 4 noise, 5 dropout), k_start, k_end; f_flt rows: value, rate, sigma; f_ch: channel mask
 
 
-@njit(cache=True)
+@hot
 def read_sensors_into(
     k, q, dq, z, extra, sig, cam_on, cam_period, rp, dist, f_int, f_flt, f_ch, held, held_set,
     dt, n, m, clean, y, g2, J2,
@@ -297,7 +312,7 @@ def read_sensors_into(
 # -- estimation and control (inference.*) -----------------------------------------------
 
 
-@njit(cache=True)
+@hot
 def sensory_errors_into(y, mu, g, use_cam, n, m, eps, present):
     """ε = y − [μ_q, μ_q̇, g(μ_q)] and the present mask; missing channels give 0
     (inference.base.sensory_errors)."""
@@ -320,7 +335,7 @@ def sensory_errors_into(y, mu, g, use_cam, n, m, eps, present):
             present[2 * n + c] = True
 
 
-@njit(cache=True)
+@hot
 def predict_into(pred_code, integ, rp, mu, u_applied, dt, n, out):
     """Eq. (12) constant velocity x̂ = [μ_q + Δt μ_q̇, μ_q̇] (0), or one model step with the
     applied torque (1)."""
@@ -332,7 +347,7 @@ def predict_into(pred_code, integ, rp, mu, u_applied, dt, n, out):
         out[n + j] = mu[n + j]
 
 
-@njit(cache=True)
+@hot
 def belief_update_into(
     start, x_hat, eps, J, y, prec, prec_x, kappa, dt, steps, cam_code, rp, dist, gp, use_cam,
     n, m, mu, w_new, w_g, w_J, w_e, w_p, w_k,
@@ -360,7 +375,7 @@ def belief_update_into(
             mu[i] = w_new[i]
 
 
-@njit(cache=True)
+@hot
 def log_det(prec, present):
     """−½ Σ log P over present channels with P > 0 (free_energy's log-determinant term)."""
     s = 0.0
@@ -370,7 +385,7 @@ def log_det(prec, present):
     return -0.5 * s
 
 
-@njit(cache=True)
+@hot
 def log_det_all(prec):
     s = 0.0
     for i in range(prec.shape[0]):
@@ -379,7 +394,7 @@ def log_det_all(prec):
     return -0.5 * s
 
 
-@njit(cache=True)
+@hot
 def quad(prec, e):
     """½ Σ P e² (free_energy's quadratic term)."""
     s = 0.0
@@ -388,7 +403,7 @@ def quad(prec, e):
     return 0.5 * s
 
 
-@njit(cache=True)
+@hot
 def quad_diff(prec, a, b):
     """½ Σ P (a − b)²."""
     s = 0.0
@@ -398,7 +413,7 @@ def quad_diff(prec, a, b):
     return 0.5 * s
 
 
-@njit(cache=True)
+@hot
 def uaic_action_into(ci, cf, rp, ctrl, mu, mu_u, iota, goal, u_new, f_star):
     """ι ← clamp(ι + Δt (μ_d − μ_q)), f* = K_p (μ_d − μ_q) + K_d (−μ_q̇) + K_i ι (Eq. 16–17,
     UAIC.goal_steering), then μ_u (Eq. 15, UAIC.action): the precision-weighted mean of f* and
@@ -448,7 +463,7 @@ def uaic_action_into(ci, cf, rp, ctrl, mu, mu_u, iota, goal, u_new, f_star):
 # -- diagnosis (diagnosis.residual_test, isolation, fdi) --------------------------------
 
 
-@njit(cache=True)
+@hot
 def evaluate_test_into(
     k, residual, excluded, chans, mean, cov, W, sd, ok, static, alpha, literal, level,
     r, present, idx, C, L, zz, z,
@@ -523,7 +538,7 @@ def evaluate_test_into(
     return d2, nr, threshold, normalized, alarm
 
 
-@njit(cache=True)
+@hot
 def dominant_channel(z, width, dominance):
     """The channel whose |z| is ≥ ``dominance`` × every other's, else −1 (isolation)."""
     best = 0
@@ -539,7 +554,7 @@ def dominant_channel(z, width, dominance):
     return best if abs(z[best]) >= dominance * second else -1
 
 
-@njit(cache=True)
+@hot
 def zero_channel(prec, sensor, channel, n, m):
     """Recovery: P of the channel (or of the whole sensor, channel −1) ← 0."""
     base = 0 if sensor == 0 else (n if sensor == 1 else 2 * n)
@@ -559,13 +574,13 @@ def zero_channel(prec, sensor, channel, n, m):
 SI_EXCL, SI_REFR, SI_EVENTS, SI_HELD = 0, 1, 2, 3
 
 
-@njit(cache=True)
+@hot
 def _base_state_size(n, m, delay, nf):
     D = 2 * n + m
     return 13 * n + 3 * D + 2 * (delay + 1) * n + max(nf, 1) * max(n, m)
 
 
-@njit(cache=True)
+@hot
 def float_state_size(n, m, delay, nf):
     """The float state's length: the vectors of :func:`state_views`, then the UKF baseline's
     belief x (2n) and P ((2n)², row-major; :func:`ukf_state_views`)."""
@@ -573,33 +588,29 @@ def float_state_size(n, m, delay, nf):
     return _base_state_size(n, m, delay, nf) + L + L * L
 
 
-@njit(cache=True)
+@hot
 def state_views(sf, n, m, delay, nf):
     """Views of the float state: the 13 vectors, u_hist, commands and the held values."""
     D = 2 * n + m
-    o = np.cumsum(np.array([0, n, n, 2 * n, n, n, n, n, 2 * n, 2 * n, n, D, D, D]))
-    vec = (
-        sf[o[0] : o[1]],
-        sf[o[1] : o[2]],
-        sf[o[2] : o[3]],
-        sf[o[3] : o[4]],
-        sf[o[4] : o[5]],
-        sf[o[5] : o[6]],
-        sf[o[6] : o[7]],
-        sf[o[7] : o[8]],
-        sf[o[8] : o[9]],
-        sf[o[9] : o[10]],
-        sf[o[10] : o[11]],
-        sf[o[11] : o[12]],
-        sf[o[12] : o[13]],
+    q, dq = sf[0:n], sf[n : 2 * n]
+    mu = sf[2 * n : 4 * n]
+    mu_pp, mu_u, u_aic, iota = (
+        sf[4 * n : 5 * n],
+        sf[5 * n : 6 * n],
+        sf[6 * n : 7 * n],
+        sf[7 * n : 8 * n],
     )
-    e, h = o[13], (delay + 1) * n
+    mu_p, mu_v, u_prev = sf[8 * n : 10 * n], sf[10 * n : 12 * n], sf[12 * n : 13 * n]
+    o = 13 * n
+    prec, fp_prec, fv_prec = sf[o : o + D], sf[o + D : o + 2 * D], sf[o + 2 * D : o + 3 * D]
+    vec = (q, dq, mu, mu_pp, mu_u, u_aic, iota, mu_p, mu_v, u_prev, prec, fp_prec, fv_prec)
+    e, h = o + 3 * D, (delay + 1) * n
     u_hist = sf[e : e + h].reshape((delay + 1, n))
     commands = sf[e + h : e + 2 * h].reshape((delay + 1, n))
     return vec, u_hist, commands, sf[e + 2 * h : e + 2 * h + max(nf, 1) * max(n, m)]
 
 
-@njit(cache=True)
+@hot
 def ukf_state_views(sf, n, m, delay, nf):
     """Views of the UKF baseline's belief in the float state: x (2n,) and P (2n, 2n)."""
     L = 2 * n
@@ -613,7 +624,7 @@ SUM_FIRST, SUM_FIRST_POST, SUM_N_PRE, SUM_N_POST, SUM_T_PRE, SUM_T_POST = 0, 1, 
 SUM_MAX_PRE, SUM_MAX_POST, SUM_SWEEP = 6, 7, 8
 
 
-@njit(cache=True)
+@hot
 def stream_step(summ, row, k, split, alarm, ratio, raw, sweep):
     """Fold one step's alarm, ratio (statistic / its alarm level) and raw normalised
     statistic into ``summ[row]``; steps before ``split`` count as healthy."""
@@ -675,7 +686,76 @@ def run_trial(model, k_begin, k_end, sf, si, z_seg, extra_seg, out, summ):
     ap_u, prec_mu, prec_mu_p, fp_prec_x, fp_prec, fv_prec) and tests[t] = (chans, mean, cov,
     W, sd, ok) for t = controller, proprioceptive, visual; out = (traj, F, res, fdi, alarm,
     mon, events) indexed by step (length-1 arrays: not kept); z_seg/extra_seg rows are steps
-    from k_begin."""
+    from k_begin. Allocates the work buffers, then runs :func:`trial_steps`."""
+    n = model[4].shape[1]
+    m = 2
+    D = 2 * n + m
+    N = model[3][0].shape[0]
+    f1 = (
+        np.empty(N),
+        np.empty(D),
+        np.empty(D),
+        np.empty(D),
+        np.empty(D),
+        np.empty(D),
+        np.empty(D),
+        np.empty(D),
+        np.empty(D),
+        np.empty(D),
+        np.empty(D),
+        np.empty(D),
+        np.empty(D),
+        np.empty(D),
+        np.empty(D),
+        np.empty(D),
+        np.empty(2 * n),
+        np.empty(2 * n),
+        np.empty(2 * n),
+        np.empty(2 * n),
+        np.zeros(2 * n),
+        np.empty(m),
+        np.empty(m),
+        np.empty(m),
+        np.empty(m),
+        np.empty(m),
+        np.zeros(m),
+        np.zeros(m),
+        np.zeros(m),
+        np.zeros(3),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+    )
+    f2 = (
+        np.empty((m, n)),
+        np.empty((m, n)),
+        np.empty((m, n)),
+        np.empty((m, n)),
+        np.zeros((m, n)),
+        np.empty((D, D)),
+        np.zeros((D, D)),
+    )
+    b = np.bool_
+    b1 = (
+        np.empty(D, dtype=b),
+        np.empty(D, dtype=b),
+        np.empty(D, dtype=b),
+        np.empty(D, dtype=b),
+        np.empty(D, dtype=b),
+        np.empty(D, dtype=b),
+        np.zeros(3, dtype=b),
+        np.ones(2 * n, dtype=b),
+    )
+    trial_steps(model, k_begin, k_end, sf, si, z_seg, extra_seg, out, summ, f1, f2, b1,
+                np.empty(D, np.int64))  # fmt: skip
+
+
+@hot
+def trial_steps(model, k_begin, k_end, sf, si, z_seg, extra_seg, out, summ, f1, f2, b1, i1):
+    """The step loop of :func:`run_trial` (SPEC §13), in preallocated buffers."""
     ci, cf, rp, gp, goals, blocked, f_int, f_flt, f_ch, ctrl = model[:10]
     tests, test_on, test_static, test_level, sweep = model[10:]
     out_traj, out_F, out_res, out_fdi, out_alarm, out_mon, events = out
@@ -699,29 +779,15 @@ def run_trial(model, k_begin, k_end, sf, si, z_seg, extra_seg, out, summ):
     q, dq, mu, mu_pp, mu_u, u_aic, iota, mu_p, mu_v, u_prev, prec, fp_prec, fv_prec = vec
     excluded = si[SI_HELD + max(nf, 1) :]
     held_set = si[SI_HELD : SI_HELD + max(nf, 1)]
-    # per-trial work buffers (allocated once per segment, never in the step loop)
-    N = gp[0].shape[0]
-    w_k = np.empty(N)
-    clean, y = np.empty(D), np.empty(D)
-    x_hat, xp, xv = np.empty(2 * n), np.empty(2 * n), np.empty(2 * n)
-    g, J = np.empty(m), np.empty((m, n))
-    gv, Jv = np.empty(m), np.empty((m, n))
-    g2, J2 = np.empty(m), np.empty((m, n))
-    zero_g, zero_J = np.zeros(m), np.zeros((m, n))
-    eps, present = np.empty(D), np.empty(D, dtype=np.bool_)
-    ep, prp = np.empty(D), np.empty(D, dtype=np.bool_)
-    ev, prv = np.empty(D), np.empty(D, dtype=np.bool_)
-    e2, p2 = np.empty(D), np.empty(D, dtype=np.bool_)
-    residual, res_p, res_v = np.empty(D), np.empty(D), np.empty(D)
-    w_new, w_g, w_J = np.empty(2 * n), np.empty(m), np.empty((m, n))
-    w_e, w_p = np.empty(D), np.empty(D, dtype=np.bool_)
-    t_r, t_present, t_idx = np.empty(D), np.empty(D, dtype=np.bool_), np.empty(D, np.int64)
-    t_C, t_L, t_zz, t_z = np.empty((D, D)), np.zeros((D, D)), np.empty(D), np.empty(D)
-    zs_p, zs_v, zs_c_cam = np.zeros(2 * n), np.zeros(m), np.zeros(m)
-    alarms, norms = np.zeros(3, dtype=np.bool_), np.zeros(3)
-    u_new, f_star, u_applied = np.empty(n), np.empty(n), np.empty(n)
-    d_mu, d_mup, du = np.empty(n), np.empty(n), np.empty(n)
-    ones = np.ones(2 * n, dtype=np.bool_)
+    # work buffers (see run_trial)
+    w_k, clean, y, eps, ep, ev, e2, residual, res_p, res_v, w_e, t_r, t_zz, t_z = f1[:14]
+    x_hat, xp, xv, w_new, zs_p = f1[16:21]
+    g, gv, g2, w_g = f1[21:25]
+    zero_g, zs_v, zs_c_cam = f1[26:29]
+    norms, u_new, f_star, u_applied, d_mu, d_mup, du = f1[29:36]
+    J, Jv, J2, w_J, zero_J, t_C, t_L = f2
+    present, prp, prv, p2, w_p, t_present, alarms, ones = b1
+    t_idx = i1
     max_events = events.shape[0]
     ch0, mean0, cov0, W0, sd0, ok0 = tests[0]
     ch1, mean1, cov1, W1, sd1, ok1 = tests[1]
@@ -739,7 +805,7 @@ def run_trial(model, k_begin, k_end, sf, si, z_seg, extra_seg, out, summ):
             predict_into(pred_code, integ, rp, mu, u_hist[delay], dt, n, x_hat)
             start = x_hat if start_code == 0 else mu
         else:
-            x_hat[:] = mu
+            copy_into(x_hat, mu)
             start = x_hat
         camera_model_into(cam_code, rp, dist, gp, start[:n], True, g, J, w_k)
         sensory_errors_into(y, start, g, use_cam, n, m, eps, present)
@@ -756,7 +822,7 @@ def run_trial(model, k_begin, k_end, sf, si, z_seg, extra_seg, out, summ):
                 xp_start, xp, ep, zero_J, y, fp_prec, fp_prec_x, cf[12], dt, steps, -1, rp,
                 dist, gp, False, n, m, mu_p, w_new, w_g, w_J, w_e, w_p, w_k,
             )  # fmt: skip
-            res_v[:] = NAN
+            fill(res_v, NAN)
             if cam_on:
                 predict_into(ci[CI_FPRED], integ, rp, mu_v, u_prev, dt, n, xv)
                 xv_start = xv if start_code == 0 else mu_v
@@ -924,10 +990,10 @@ def run_trial(model, k_begin, k_end, sf, si, z_seg, extra_seg, out, summ):
                         + log_det_all(prec_u)
                     )
                 )
-            mu_u[:] = u_new
+            copy_into(mu_u, u_new)
             for j in range(delay, 0, -1):
-                u_hist[j] = u_hist[j - 1]
-            u_hist[0] = mu_u
+                copy_into(u_hist[j], u_hist[j - 1])
+            copy_into(u_hist[0], mu_u)
             u_k = mu_u
         else:
             for i in range(n):
@@ -974,9 +1040,9 @@ def run_trial(model, k_begin, k_end, sf, si, z_seg, extra_seg, out, summ):
             )
             u_k = u_aic
         for j in range(delay, 0, -1):
-            commands[j] = commands[j - 1]
-        commands[0] = u_k
-        u_applied[:] = commands[delay]
+            copy_into(commands[j], commands[j - 1])
+        copy_into(commands[0], u_k)
+        copy_into(u_applied, commands[delay])
         # 7. record
         if out_traj.shape[1] > 1:
             for j in range(n):
@@ -996,10 +1062,10 @@ def run_trial(model, k_begin, k_end, sf, si, z_seg, extra_seg, out, summ):
                 out_res[k, c] = residual[c]
         # 6. plant
         if blocked[k]:
-            dq[:] = 0.0
+            fill(dq, 0.0)
         else:
             integrate_into(integ, rp, q, dq, u_applied, dt, q, dq)
-        u_prev[:] = u_applied
+        copy_into(u_prev, u_applied)
 
 
 # -- the UKF baseline in the loop (reference: ftaic.baselines.ukf_loop.run_ukf_loop) ------
@@ -1049,6 +1115,28 @@ def run_trial_ukf(model, umodel, k_begin, k_end, sf, si, z_seg, extra_seg, out, 
     an alarm isolates a block and channel (:func:`ukf_block_isolation_into`); u_k = f* (PID
     on the corrected estimate); the delayed command is applied; the UKF predicts x̂_k+1|k
     with it (one Euler step of the arm per sigma point); the plant steps."""
+    n = model[4].shape[1]
+    m = 2
+    D = 2 * n + m
+    L = 2 * n
+    ns = 2 * L + 1
+    w_k = np.empty(model[3][0].shape[0])
+    vecs = (np.empty(D), np.empty(D), np.empty(m), np.empty(D), np.empty(3), np.zeros(D))
+    vecs = vecs + (np.empty(n), np.empty(n), np.empty(n))
+    mats = (np.empty((m, n)), np.empty((ns, L)), np.empty((ns, L)), np.empty((L, L)))
+    mats = mats + (np.zeros((ns, D)),)
+    used, bdof = np.empty(D, dtype=np.bool_), np.empty(3, dtype=np.int64)
+    ws = correct_workspace(L, D)
+    ukf_trial_steps(model, umodel, k_begin, k_end, sf, si, z_seg, extra_seg, out, summ, w_k,
+                    vecs, mats, used, bdof, ws)  # fmt: skip
+
+
+@hot
+def ukf_trial_steps(
+    model, umodel, k_begin, k_end, sf, si, z_seg, extra_seg, out, summ, w_k, vecs, mats, used,
+    bdof, ws,
+):  # fmt: skip
+    """The step loop of :func:`run_trial_ukf`, in preallocated buffers."""
     ci, cf, rp, gp, goals, blocked, f_int, f_flt, f_ch, ctrl = model[:10]
     sweep = model[14]
     Wm, Wc, uf, q_diag, r_diag, thresholds = umodel
@@ -1074,17 +1162,9 @@ def run_trial_ukf(model, umodel, k_begin, k_end, sf, si, z_seg, extra_seg, out, 
     x, P = ukf_state_views(sf, n, m, delay, nf)
     excluded = si[SI_HELD + max(nf, 1) :]
     held_set = si[SI_HELD : SI_HELD + max(nf, 1)]
-    # per-trial work buffers (allocated once per segment, never in the step loop)
-    w_k = np.empty(gp[0].shape[0])
-    clean, y = np.empty(D), np.empty(D)
-    g2, J2 = np.empty(m), np.empty((m, n))
-    X, Y, L_x = np.empty((ns, L)), np.empty((ns, L)), np.empty((L, L))
-    Z = np.zeros((ns, D))
-    used = np.empty(D, dtype=np.bool_)
-    nu, bnis, bdof = np.empty(D), np.empty(3), np.empty(3, dtype=np.int64)
-    idx_w, zhat_w, S_w, L_w, Pxz_w, K_w, KS_w, v_w = correct_workspace(L, D)
-    z_iso = np.zeros(D)
-    u_new, f_star, u_applied = np.empty(n), np.empty(n), np.empty(n)
+    clean, y, g2, nu, bnis, z_iso, u_new, f_star, u_applied = vecs
+    J2, X, Y, L_x, Z = mats
+    idx_w, zhat_w, S_w, L_w, Pxz_w, K_w, KS_w, v_w = ws
     max_events = events.shape[0]
     for k in range(k_begin, k_end):
         kz = k - k_begin
@@ -1150,11 +1230,11 @@ def run_trial_ukf(model, umodel, k_begin, k_end, sf, si, z_seg, extra_seg, out, 
                             excluded[base + channel] = True
         # 5. action u_k = f* on the corrected estimate, delayed command
         uaic_action_into(ci, cf, rp, ctrl, mu, mu_u, iota, goal, u_new, f_star)
-        mu_u[:] = u_new
+        copy_into(mu_u, u_new)
         for j in range(delay, 0, -1):
-            commands[j] = commands[j - 1]
-        commands[0] = u_new
-        u_applied[:] = commands[delay]
+            copy_into(commands[j], commands[j - 1])
+        copy_into(commands[0], u_new)
+        copy_into(u_applied, commands[delay])
         # the prediction x̂_k+1|k with the applied torque
         if not sigma_points_into(x, P, lam, X, L_x):
             raise FloatingPointError("UKF: the state covariance is not positive definite")
@@ -1180,7 +1260,7 @@ def run_trial_ukf(model, umodel, k_begin, k_end, sf, si, z_seg, extra_seg, out, 
                 out_res[k, c] = nu[c]
         # 6. plant
         if blocked[k]:
-            dq[:] = 0.0
+            fill(dq, 0.0)
         else:
             integrate_into(integ, rp, q, dq, u_applied, dt, q, dq)
 

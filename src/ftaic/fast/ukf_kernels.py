@@ -20,6 +20,8 @@ import math
 import numpy as np
 from numba import njit
 
+from ftaic.fast.jit import hot
+
 
 @njit(cache=True)
 def weights(n, alpha, beta, kappa, Wm_out, Wc_out):
@@ -38,7 +40,7 @@ def weights(n, alpha, beta, kappa, Wm_out, Wc_out):
     return lam
 
 
-@njit(cache=True)
+@hot
 def _cholesky_into(A, off, d, scale, L_out):
     """Lower Cholesky of scale·A[off:off+d, off:off+d] into L_out[:d, :d]; False if not PD."""
     for j in range(d):
@@ -58,7 +60,7 @@ def _cholesky_into(A, off, d, scale, L_out):
     return True
 
 
-@njit(cache=True)
+@hot
 def _forward_into(L, d, b, off, y_out):
     """Solve L y = b[off:off+d] (L lower, d×d) into y_out[:d]."""
     for i in range(d):
@@ -68,7 +70,7 @@ def _forward_into(L, d, b, off, y_out):
         y_out[i] = acc / L[i, i]
 
 
-@njit(cache=True)
+@hot
 def _backward_inplace(L, d, y):
     """Solve Lᵀ x = y[:d] in place (L lower)."""
     for i in range(d - 1, -1, -1):
@@ -78,7 +80,7 @@ def _backward_inplace(L, d, y):
         y[i] = acc / L[i, i]
 
 
-@njit(cache=True)
+@hot
 def _nis_block(S, off, d, nu, L_w, v_w):
     """ν[off:off+d]ᵀ S[off:off+d, off:off+d]⁻¹ ν[off:off+d] = ‖L⁻¹ν‖² (NaN if not PD)."""
     if not _cholesky_into(S, off, d, 1.0, L_w):
@@ -90,7 +92,7 @@ def _nis_block(S, off, d, nu, L_w, v_w):
     return acc
 
 
-@njit(cache=True)
+@hot
 def sigma_points_into(x, P, lam, X_out, L_work):
     """Sigma points of (x, P): X_0 = x, X_{1+i} = x + s_i, X_{1+L+i} = x − s_i.
 
@@ -110,7 +112,7 @@ def sigma_points_into(x, P, lam, X_out, L_work):
     return True
 
 
-@njit(cache=True)
+@hot
 def unscented_mean_cov_into(Y, Wm, Wc, noise_diag, mean_out, cov_out):
     """ȳ = Σ_i W^m_i Y_i and Σ_i W^c_i (Y_i − ȳ)(Y_i − ȳ)ᵀ + diag(noise_diag).
 
@@ -152,7 +154,7 @@ def correct_workspace(nx, m):
     )
 
 
-@njit(cache=True)
+@hot
 def ukf_correct_into(
     x_pred,
     P_pred,
