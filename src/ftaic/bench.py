@@ -110,9 +110,17 @@ def bench(
     table_times = []
     for _ in range(3):
         t = time.perf_counter()
-        run_batch_fast(table_setup, [1], workers=1, record=())
+        run_batch_fast(table_setup, [1], workers=1, record=(), fdi_steps=False)
         table_times.append(time.perf_counter() - t)
     fast_table = min(table_times)
+    say("fast path with the exact GP, no F, nothing recorded (best of 3)")
+    exact_s = s.updated({"sensors": {"camera": {"gp_evaluation": "exact"}}})
+    exact_setup = build_run(exact_s, free_energy=False).with_calibration(cal)
+    exact_times = []
+    for _ in range(3):
+        t = time.perf_counter()
+        run_batch_fast(exact_setup, [1], workers=1, record=(), fdi_steps=False)
+        exact_times.append(time.perf_counter() - t)
     cores = os.cpu_count() or 1
     rows = []
     for B in batches:
@@ -120,7 +128,7 @@ def bench(
         t = time.perf_counter()
         for start in range(0, B, 100):  # 100 at a time keeps the FDI records small
             seeds = list(range(start, min(start + 100, B)))
-            run_batch_fast(table_setup, seeds, workers=cores, record=())
+            run_batch_fast(table_setup, seeds, workers=cores, record=(), fdi_steps=False)
         wall = time.perf_counter() - t
         rows.append({"B": B, "wall_s": wall, "runs_per_s": B / wall})
     say("step API")
@@ -144,6 +152,8 @@ def bench(
         "speedup": ref / fast,
         "fast_table_run_s": fast_table,
         "speedup_table": ref / fast_table,
+        "fast_exact_gp_run_s": min(exact_times),
+        "gp_points": exact_setup.scenario.sensors.camera.gp_points,
         "real_time_factor_fast": (K * s.simulation.dt) / fast,
         "batches": rows,
         "runs_per_min_all_cores": 60 * rows[-1]["runs_per_s"] if rows else None,

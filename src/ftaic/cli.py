@@ -328,6 +328,10 @@ def bench(
         "fast path, tabulated GP, no F, no record",
         f"{r['fast_table_run_s'] * 1e3:.0f} ms ({r['speedup_table']:.0f}× the reference)",
     )
+    table.add_row(
+        f"fast path, exact GP (N = {r['gp_points']}), no F, no record",
+        f"{r['fast_exact_gp_run_s'] * 1e3:.0f} ms",
+    )
     table.add_row("faster than real time", f"{r['real_time_factor_fast']:.0f}×")
     for row in r["batches"]:
         table.add_row(
