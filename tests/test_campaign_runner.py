@@ -73,7 +73,8 @@ def test_interrupted_then_resumed_equals_uninterrupted(six, tmp_path, sig):
     out = tmp_path / "killed"
     proc = _cli(out, "--workers", "1", "--trials", str(FULL))
     deadline = time.time() + 240
-    while not list((out / "parts").glob("part-*.parquet")):  # half-way: the first part
+    half = FULL // 4 // 2  # parts of 4 trials: 3 of 6 written
+    while len(list((out / "parts").glob("part-*.parquet"))) < half:
         assert proc.poll() is None, proc.communicate()
         assert time.time() < deadline, "no part written"
         time.sleep(0.2)
@@ -83,7 +84,7 @@ def test_interrupted_then_resumed_equals_uninterrupted(six, tmp_path, sig):
         assert proc.returncode == 130, err
         assert "--resume" in err
     parts = list((out / "parts").glob("part-*.parquet"))
-    assert 1 <= len(parts) < FULL // 4, "not interrupted half-way"
+    assert half <= len(parts) < FULL // 4, "not interrupted half-way"
     assert not list((out / "parts").glob("*.tmp"))
     resume = ["--resume", "--trials", str(FULL)]
     again = subprocess.run(
