@@ -24,12 +24,12 @@ def _run(tmp: Path, name: str, trials: int, **kwargs) -> pd.DataFrame:
     return run_campaign(c, tmp / name, **kwargs)
 
 
-FULL = 24  # trials of the uninterrupted reference run (6 parts of 4)
+FULL = 96  # trials of the uninterrupted reference run (24 parts of 4, ~0.06 s each)
 
 
 @pytest.fixture(scope="module")
 def six(tmp_path_factory) -> tuple[Path, pd.DataFrame]:
-    """The uninterrupted reference: 24 trials on 2 local processes (folder "six")."""
+    """The uninterrupted reference: 96 trials on 2 local processes (folder "six")."""
     tmp = tmp_path_factory.mktemp("campaign")
     return tmp, _run(tmp, "six", FULL, workers=2)
 
@@ -73,11 +73,11 @@ def test_interrupted_then_resumed_equals_uninterrupted(six, tmp_path, sig):
     out = tmp_path / "killed"
     proc = _cli(out, "--workers", "1", "--trials", str(FULL))
     deadline = time.time() + 240
-    half = FULL // 4 // 2  # parts of 4 trials: 3 of 6 written
+    half = FULL // 4 // 2  # parts of 4 trials: 12 of 24 written
     while len(list((out / "parts").glob("part-*.parquet"))) < half:
         assert proc.poll() is None, proc.communicate()
         assert time.time() < deadline, "no part written"
-        time.sleep(0.2)
+        time.sleep(0.01)
     os.killpg(proc.pid, sig)  # the whole group, as Ctrl-C in a terminal or a lost machine
     _, err = proc.communicate(timeout=120)
     if sig == signal.SIGINT:
