@@ -69,6 +69,16 @@ def _compile_time(scenario_path: str, cache: str) -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
+def _best_of(repeats: int, fn) -> float:
+    """The shortest wall time of ``repeats`` calls."""
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return min(times)
+
+
 def bench(
     scenario_path: str, batches: tuple[int, ...] = (1, 10, 100, 1000), progress=None
 ) -> dict[str, Any]:
@@ -98,29 +108,19 @@ def bench(
     run_batch(setup, [1])
     ref = time.perf_counter() - t
     say("fast path, one 20 s run (best of 3)")
-    fast_times = []
-    for _ in range(3):
-        t = time.perf_counter()
-        run_batch_fast(setup, [1], workers=1)
-        fast_times.append(time.perf_counter() - t)
-    fast = min(fast_times)
+    fast = _best_of(3, lambda: run_batch_fast(setup, [1], workers=1))
     say("fast path with the tabulated GP, no F, nothing recorded (best of 3)")
     table_s = s.updated({"sensors": {"camera": {"gp_evaluation": "table"}}})
     table_setup = build_run(table_s, free_energy=False).with_calibration(cal)
-    table_times = []
-    for _ in range(3):
-        t = time.perf_counter()
-        run_batch_fast(table_setup, [1], workers=1, record=(), fdi_steps=False)
-        table_times.append(time.perf_counter() - t)
-    fast_table = min(table_times)
+
+    def lean(run_setup) -> None:  # noqa: ANN001 - nothing kept per step: a campaign set-up
+        run_batch_fast(run_setup, [1], workers=1, record=(), fdi_steps=False)
+
+    fast_table = _best_of(3, lambda: lean(table_setup))
     say("fast path with the exact GP, no F, nothing recorded (best of 3)")
     exact_s = s.updated({"sensors": {"camera": {"gp_evaluation": "exact"}}})
     exact_setup = build_run(exact_s, free_energy=False).with_calibration(cal)
-    exact_times = []
-    for _ in range(3):
-        t = time.perf_counter()
-        run_batch_fast(exact_setup, [1], workers=1, record=(), fdi_steps=False)
-        exact_times.append(time.perf_counter() - t)
+    fast_exact = _best_of(3, lambda: lean(exact_setup))
     cores = os.cpu_count() or 1
     rows = []
     for B in batches:
@@ -152,7 +152,7 @@ def bench(
         "speedup": ref / fast,
         "fast_table_run_s": fast_table,
         "speedup_table": ref / fast_table,
-        "fast_exact_gp_run_s": min(exact_times),
+        "fast_exact_gp_run_s": fast_exact,
         "gp_points": exact_setup.scenario.sensors.camera.gp_points,
         "real_time_factor_fast": (K * s.simulation.dt) / fast,
         "batches": rows,

@@ -653,6 +653,45 @@ def stream_step(summ, row, k, split, alarm, ratio, raw, sweep):
                 summ[row, SUM_SWEEP + j] += 1
 
 
+@hot
+def push_command(commands, u, delay, u_applied):
+    """commands[j] = u_{k−j}: shift, push u_k, and the applied torque u_{k−delay}."""
+    for j in range(delay, 0, -1):
+        copy_into(commands[j], commands[j - 1])
+    copy_into(commands[0], u)
+    copy_into(u_applied, commands[delay])
+
+
+@hot
+def record_step(out_traj, out_F, out_res, k, q, dq, mu, u_applied, y, F, residual, n, m):
+    """Step k's record (SPEC §13 step 7); length-1 outputs are not kept."""
+    if out_traj.shape[1] > 1:
+        for j in range(n):
+            out_traj[0, k, j] = q[j]
+            out_traj[1, k, j] = dq[j]
+            out_traj[2, k, j] = mu[j]
+            out_traj[3, k, j] = mu[n + j]
+            out_traj[4, k, j] = u_applied[j]
+            out_traj[5, k, j] = y[j]
+            out_traj[6, k, j] = y[n + j]
+        for c in range(m):
+            out_traj[7, k, c] = y[2 * n + c]
+    if out_F.shape[0] > 1:
+        out_F[k] = F
+    if out_res.shape[0] > 1:
+        for c in range(2 * n + m):
+            out_res[k, c] = residual[c]
+
+
+@hot
+def plant_step(blocked, integ, rp, q, dq, u_applied, dt):
+    """SPEC §13 step 6: the `block` disturbance holds the arm, else one integrator step."""
+    if blocked:
+        fill(dq, 0.0)
+    else:
+        integrate_into(integ, rp, q, dq, u_applied, dt, q, dq)
+
+
 # -- the closed loop (sim.closed_loop.run_batch, SPEC §13) ------------------------------
 # ci (ints): 0 K, 1 delay, 2 integrator, 3 camera on, 4 camera period, 5 controller
 # (0 uaic, 1 aic), 6 prediction, 7 belief start (0 prediction, 1 previous), 8 belief steps,
@@ -1039,32 +1078,9 @@ def trial_steps(model, k_begin, k_end, sf, si, z_seg, extra_seg, out, summ, f1, 
                 )
             )
             u_k = u_aic
-        for j in range(delay, 0, -1):
-            copy_into(commands[j], commands[j - 1])
-        copy_into(commands[0], u_k)
-        copy_into(u_applied, commands[delay])
-        # 7. record
-        if out_traj.shape[1] > 1:
-            for j in range(n):
-                out_traj[0, k, j] = q[j]
-                out_traj[1, k, j] = dq[j]
-                out_traj[2, k, j] = mu[j]
-                out_traj[3, k, j] = mu[n + j]
-                out_traj[4, k, j] = u_applied[j]
-                out_traj[5, k, j] = y[j]
-                out_traj[6, k, j] = y[n + j]
-            for c in range(m):
-                out_traj[7, k, c] = y[2 * n + c]
-        if out_F.shape[0] > 1:
-            out_F[k] = F
-        if out_res.shape[0] > 1:
-            for c in range(D):
-                out_res[k, c] = residual[c]
-        # 6. plant
-        if blocked[k]:
-            fill(dq, 0.0)
-        else:
-            integrate_into(integ, rp, q, dq, u_applied, dt, q, dq)
+        push_command(commands, u_k, delay, u_applied)
+        record_step(out_traj, out_F, out_res, k, q, dq, mu, u_applied, y, F, residual, n, m)
+        plant_step(blocked[k], integ, rp, q, dq, u_applied, dt)  # 6.
         copy_into(u_prev, u_applied)
 
 
@@ -1231,38 +1247,15 @@ def ukf_trial_steps(
         # 5. action u_k = f* on the corrected estimate, delayed command
         uaic_action_into(ci, cf, rp, ctrl, mu, mu_u, iota, goal, u_new, f_star)
         copy_into(mu_u, u_new)
-        for j in range(delay, 0, -1):
-            copy_into(commands[j], commands[j - 1])
-        copy_into(commands[0], u_new)
-        copy_into(u_applied, commands[delay])
+        push_command(commands, u_new, delay, u_applied)
         # the prediction x̂_k+1|k with the applied torque
         if not sigma_points_into(x, P, lam, X, L_x):
             raise FloatingPointError("UKF: the state covariance is not positive definite")
         for i in range(ns):
             integrate_into(0, rp, X[i, :n], X[i, n:], u_applied, dt, Y[i, :n], Y[i, n:])
         unscented_mean_cov_into(Y, Wm, Wc, q_diag, x, P)
-        # 7. record
-        if out_traj.shape[1] > 1:
-            for j in range(n):
-                out_traj[0, k, j] = q[j]
-                out_traj[1, k, j] = dq[j]
-                out_traj[2, k, j] = mu[j]
-                out_traj[3, k, j] = mu[n + j]
-                out_traj[4, k, j] = u_applied[j]
-                out_traj[5, k, j] = y[j]
-                out_traj[6, k, j] = y[n + j]
-            for c in range(m):
-                out_traj[7, k, c] = y[2 * n + c]
-        if out_F.shape[0] > 1:
-            out_F[k] = NAN
-        if out_res.shape[0] > 1:
-            for c in range(D):
-                out_res[k, c] = nu[c]
-        # 6. plant
-        if blocked[k]:
-            fill(dq, 0.0)
-        else:
-            integrate_into(integ, rp, q, dq, u_applied, dt, q, dq)
+        record_step(out_traj, out_F, out_res, k, q, dq, mu, u_applied, y, NAN, nu, n, m)
+        plant_step(blocked[k], integ, rp, q, dq, u_applied, dt)  # 6.
 
 
 @njit(cache=True, nogil=True)
