@@ -19,6 +19,7 @@ import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from ftaic.errors import ConfigError
+from ftaic.robots import ROBOT_DIMS
 
 #: finite (a duration, step or time of inf or nan is always a mistake)
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -39,7 +40,9 @@ class Simulation(_Section):
 
 
 class RobotSection(_Section):
-    model: Literal["planar2dof", "heavy"] = "planar2dof"
+    model: Literal["planar2dof", "heavy", "panda"] = "planar2dof"
+    #: the torque interface adds G(q) to the command (the Panda's does; see robots.make_robot)
+    gravity_compensation: bool = False
     q0: Vector = Field(default_factory=lambda: [-math.pi / 2, 0.0])
     dq0: Vector = Field(default_factory=lambda: [0.0, 0.0])
 
@@ -68,6 +71,9 @@ class Camera(_Section):
     gp_box: Annotated[Vector, Field(min_length=2, max_length=2)] = Field(
         default_factory=lambda: [-math.pi / 2 - 0.3, math.pi / 2 + 0.3]
     )
+    #: one [low, high] box per joint (rad), overriding gp_box: the task's workspace of an
+    #: arm with many joints, where one box for all of them would waste the training points
+    gp_box_joints: list[Annotated[Vector, Field(min_length=2, max_length=2)]] | None = None
     gp_restarts: Annotated[int, Field(ge=0, le=50)] = 3
     #: noise of the GP's training readings; None: the camera's sigma
     gp_sigma: NonNegFloat | None = None
@@ -261,7 +267,8 @@ def _deep_merge(base: dict, changes: dict) -> dict:
     return out
 
 
-#: joints of the planar arm and camera coordinates (a robot registry will set these per model)
+#: joints and camera coordinates in the type-error hints below (the planar arm's; the
+#: consistency checks use the scenario's own robot, ROBOT_DIMS)
 _N = 2
 _M = 2
 
@@ -521,7 +528,7 @@ def _length_ok(value: Any, allowed: tuple[int, ...]) -> bool:
 
 def check_consistency(s: Scenario, source: str) -> None:
     """Checks that need more than one field: lengths against n, times against the run."""
-    n, m = _N, _M
+    n, m = ROBOT_DIMS[s.robot.model]
     sim = s.simulation
 
     def fail(field: str, value: Any, expected: str) -> None:
@@ -541,7 +548,8 @@ def check_consistency(s: Scenario, source: str) -> None:
     for name in ("q0", "dq0"):
         value = getattr(s.robot, name)
         if len(value) != n:
-            fail(f"robot.{name}", value, f"expected {_HINTS[f'robot.{name}']}")
+            unit = "angles (rad)" if name == "q0" else "velocities (rad/s)"
+            fail(f"robot.{name}", value, f"expected a list of {n} joint {unit}")
         if not all(math.isfinite(x) for x in value):
             fail(f"robot.{name}", value, "expected finite numbers")
     prec = s.controller.precision
@@ -552,10 +560,11 @@ def check_consistency(s: Scenario, source: str) -> None:
         ("action", (n,)),
     ):
         if not _length_ok(getattr(prec, name), allowed):
+            what = "image coordinate" if name == "camera" else "joint"
             fail(
                 f"controller.precision.{name}",
                 getattr(prec, name),
-                f"expected {_HINTS[f'controller.precision.{name}']}",
+                f"expected a number >= 0 or a list of {allowed[0]} numbers >= 0 (one per {what})",
             )
     uaic = s.controller.type == "uaic"
     prior_len = (2 * n,) if uaic else (n,)
@@ -577,9 +586,17 @@ def check_consistency(s: Scenario, source: str) -> None:
             )
         )
         if not ok:
-            fail(f"controller.pid.{name}", value, f"expected {_GAIN}")
+            fail(
+                f"controller.pid.{name}",
+                value,
+                f"expected a number, a list of {n} numbers or a {n}x{n} matrix",
+            )
     if not _length_ok(pid.i_max, (n,)):
-        fail("controller.pid.i_max", pid.i_max, f"expected {_HINTS['controller.pid.i_max']}")
+        fail(
+            "controller.pid.i_max",
+            pid.i_max,
+            f"expected a number >= 0 or a list of {n} numbers >= 0 (integral limits, rad·s)",
+        )
     i_max = pid.i_max if isinstance(pid.i_max, list) else [pid.i_max]
     if any(x < 0 for x in i_max):
         fail("controller.pid.i_max", pid.i_max, "expected limits >= 0")
@@ -607,6 +624,14 @@ def check_consistency(s: Scenario, source: str) -> None:
     cam = s.sensors.camera
     if cam.gp_box[0] >= cam.gp_box[1]:
         fail("sensors.camera.gp_box", cam.gp_box, "expected [low, high] with low < high")
+    if cam.gp_box_joints is not None:
+        boxes = cam.gp_box_joints
+        if len(boxes) != n or any(lo >= hi for lo, hi in boxes):
+            fail(
+                "sensors.camera.gp_box_joints",
+                boxes,
+                f"expected {n} boxes [low, high] (rad), one per joint, each with low < high",
+            )
     if cam.rate_hz is not None:
         period = 1.0 / (cam.rate_hz * sim.dt)
         if period < 1 - 1e-9:
@@ -685,7 +710,11 @@ def check_consistency(s: Scenario, source: str) -> None:
 
 
 def scenario_gp_box(s: Scenario) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    lo, hi = s.sensors.camera.gp_box
+    """The GP's training box: ``gp_box_joints`` if given, else ``gp_box`` on every joint."""
+    cam = s.sensors.camera
+    if cam.gp_box_joints is not None:
+        return tuple(b[0] for b in cam.gp_box_joints), tuple(b[1] for b in cam.gp_box_joints)
+    lo, hi = cam.gp_box
     n = len(s.robot.q0)
     return (lo,) * n, (hi,) * n
 

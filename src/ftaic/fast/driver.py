@@ -23,7 +23,7 @@ from ftaic.diagnosis.streaming import STREAM_SWEEP, split_step
 from ftaic.errors import ConfigError, NotCalibratedError, NumericalError
 from ftaic.gp import GPCameraModel, TabulatedGP
 from ftaic.inference import AIC, UAIC
-from ftaic.robots import Planar2DOF
+from ftaic.robots import Planar2DOF, Robot
 from ftaic.sensors.camera import DistortedCamera
 from ftaic.sensors.faults import FAULT_KINDS, SENSORS
 from ftaic.sensors.noise import BLOCK_ROWS, child_seed
@@ -48,19 +48,37 @@ def _blocks(g: np.random.Generator, rows: int, D: int) -> np.ndarray:
 
 def supported(setup: RunSetup) -> str | None:
     """None if the fast path runs this set-up, else the reason it does not."""
-    if not isinstance(setup.robot, Planar2DOF):
-        return "the fast path supports the planar 2-DOF arm"
-    if setup.robot.task_dim != 2:
-        return "camera dimension must be 2"
+    try:
+        robot_vector(setup.robot)
+    except ValueError as exc:
+        return str(exc)
     return None
+
+
+def robot_vector(robot: Robot) -> np.ndarray:
+    """The robot as the kernels read it: ``[0, planar parameters]`` or a packed chain
+    (:mod:`ftaic.fast.chain`); ``ValueError`` for a robot the compiled path cannot run."""
+    if isinstance(robot, Planar2DOF):
+        if robot.task_dim != 2:
+            raise ValueError("the planar arm's camera sees 2 coordinates")
+        p = robot.params
+        values = [p.I1z, p.I2z, p.m1, p.m2, p.L1, p.L2, p.Lg1, p.Lg2, p.g, p.d1, p.d2]
+        return np.array([0.0, *values])
+    from ftaic.robots.pinocchio_robot import PinocchioRobot
+
+    if isinstance(robot, PinocchioRobot):
+        from ftaic.fast.chain import pack_chain
+
+        if robot.task_dim != 3:
+            raise ValueError("the fast path's chains have a 3-D end effector (task_dim = 3)")
+        return pack_chain(robot)
+    raise ValueError("the fast path runs the planar arm and Pinocchio serial chains")
 
 
 def _pack(setup: RunSetup, fdi_mode: str):
     s = setup.scenario
     robot, ctrl = setup.robot, setup.controller
-    assert isinstance(robot, Planar2DOF)
-    p = robot.params
-    rp = np.array([p.I1z, p.I2z, p.m1, p.m2, p.L1, p.L2, p.Lg1, p.Lg2, p.g, p.d1, p.d2])
+    rp = robot_vector(robot)
     n, m = robot.n, robot.task_dim
     cam = ctrl.camera
     no_table = (np.zeros(2), np.ones(2), np.zeros((2, 2, m, 4)))
@@ -94,7 +112,7 @@ def _pack(setup: RunSetup, fdi_mode: str):
         ) + table
     sens = setup.sensors
     fdi = setup.fdi if fdi_mode != "off" else None
-    ci = np.zeros(21, dtype=np.int64)
+    ci = np.zeros(22, dtype=np.int64)
     cf = np.zeros(16)
     ci[0], ci[1] = setup.n_steps, s.simulation.control_delay_steps
     ci[2] = INTEGRATORS[s.simulation.integrator]
@@ -102,6 +120,7 @@ def _pack(setup: RunSetup, fdi_mode: str):
     c = s.controller
     ci[7], ci[8] = (0 if c.belief_start == "prediction" else 1), c.belief_steps
     ci[11] = cam_code
+    ci[21] = m
     cf[0], cf[1], cf[2], cf[3] = s.simulation.dt, sens.sigma_q, sens.sigma_dq, sens.sigma_v
     cf[7:10] = s.sensors.camera.distortion
     zeros_n, zeros_nn = np.zeros(n), np.zeros((n, n))

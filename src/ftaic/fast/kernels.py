@@ -17,6 +17,13 @@ import math
 import numpy as np
 from numba import njit
 
+from ftaic.fast.chain import (
+    CHAIN,
+    chain_end_effector_into,
+    chain_gravity_into,
+    chain_integrate_into,
+    chain_work_offset,
+)
 from ftaic.fast.jit import hot
 from ftaic.fast.ukf_kernels import (
     correct_workspace,
@@ -42,7 +49,8 @@ def fill(dst, value):
 
 
 # -- robot: planar 2-DOF (ftaic.robots.planar2dof), on scalars -------------------------
-# rp = [I1z, I2z, m1, m2, L1, L2, Lg1, Lg2, g, d1, d2]
+# rp = [0, I1z, I2z, m1, m2, L1, L2, Lg1, Lg2, g, d1, d2]; the 2-DOF functions take rp[1:].
+# rp[0] = 1: a serial chain of revolute joints (ftaic.fast.chain, the Pinocchio robots).
 
 
 @hot
@@ -85,6 +93,15 @@ def forward_dynamics2(rp, q0, q1, dq0, dq1, u0, u1):
 @hot
 def integrate_into(code, rp, q, dq, u, dt, q_out, dq_out):
     """euler (0), semi_implicit (1), rk4 (2): robots.integrators; q_out/dq_out may be q/dq."""
+    if rp[0] == CHAIN:
+        chain_integrate_into(code, rp, q, dq, u, dt, q_out, dq_out)
+    else:
+        integrate2_into(code, rp[1:], q, dq, u, dt, q_out, dq_out)
+
+
+@hot
+def integrate2_into(code, rp, q, dq, u, dt, q_out, dq_out):
+    """:func:`integrate_into` for the planar arm, on scalars."""
     q0, q1, v0, v1, u0, u1 = q[0], q[1], dq[0], dq[1], u[0], u[1]
     if code == 0:
         a0, a1 = forward_dynamics2(rp, q0, q1, v0, v1, u0, u1)
@@ -118,7 +135,33 @@ def integrate_into(code, rp, q, dq, u, dt, q_out, dq_out):
 
 @hot
 def exact_camera_into(rp, dist, q, want_jac, g, J):
-    """y_v = p (1 + K1 r² + K2 r⁴ + K3 r⁶) of the end effector p(q) (DistortedCamera)."""
+    """y_v = p (1 + K1 r² + K2 r⁴ + K3 r⁶) of the end effector p(q) (DistortedCamera); a
+    chain's p is 3-D, distorted in the image plane (x, y) with r² = x² + y²."""
+    if rp[0] != CHAIN:
+        exact_camera2_into(rp[1:], dist, q, want_jac, g, J)
+        return
+    chain_end_effector_into(rp, q, want_jac, g, J)
+    p0, p1 = g[0], g[1]
+    r2 = p0 * p0 + p1 * p1
+    scale = 1.0 + dist[0] * r2 + dist[1] * r2**2 + dist[2] * r2**3
+    g[0], g[1] = p0 * scale, p1 * scale
+    if not want_jac:
+        for o in range(J.shape[0]):
+            fill(J[o], 0.0)
+        return
+    ds = dist[0] + 2 * dist[1] * r2 + 3 * dist[2] * r2**2
+    d00 = scale + 2.0 * ds * (p0 * p0)
+    d01 = 0.0 + 2.0 * ds * (p0 * p1)
+    d11 = scale + 2.0 * ds * (p1 * p1)
+    for k in range(J.shape[1]):
+        f0, f1 = J[0, k], J[1, k]
+        J[0, k] = d00 * f0 + d01 * f1
+        J[1, k] = d01 * f0 + d11 * f1
+
+
+@hot
+def exact_camera2_into(rp, dist, q, want_jac, g, J):
+    """:func:`exact_camera_into` for the planar arm, on scalars."""
     s1, c1 = math.sin(q[0]), math.cos(q[0])
     s12, c12 = math.sin(q[0] + q[1]), math.cos(q[0] + q[1])
     p0 = rp[4] * c1 + rp[5] * c12
@@ -440,12 +483,18 @@ def uaic_action_into(ci, cf, rp, ctrl, mu, mu_u, iota, goal, u_new, f_star):
         f_star[i] = sp + sd + si
     prior_kind = ci[10]
     g0, g1 = 0.0, 0.0
+    chain = rp[0] == CHAIN
+    og = chain_work_offset(rp, 14) if chain else 0
+    grav = rp[og : og + n]
     if prior_kind == 1:
-        g0, g1 = gravity_torque2(rp, goal[0], goal[1])
+        if chain:
+            chain_gravity_into(rp, goal, grav)
+        else:
+            g0, g1 = gravity_torque2(rp[1:], goal[0], goal[1])
     for i in range(n):
         u_ff = 0.0
         if prior_kind == 1:
-            u_ff = g0 if i == 0 else g1
+            u_ff = grav[i] if chain else (g0 if i == 0 else g1)
         elif prior_kind == 0:
             u_ff = ap_u[i]
         if np.isinf(kappa_u):
@@ -714,6 +763,13 @@ CI_FDI, CI_METHOD, CI_RECOVERY, CI_LITERAL, CI_EXCL, CI_REFR, CI_FPRED = (
     19,
 )
 CI_SPLIT = 20
+CI_M = 21  # camera coordinates m (2: planar arm, 3: a 3-D end effector)
+
+
+@njit(cache=True)
+def own_robot(rp):
+    """A chain's vector holds its work space: each trial (thread) writes its own copy."""
+    return rp.copy() if rp[0] == CHAIN else rp
 
 
 @njit(cache=True, nogil=True)
@@ -727,9 +783,10 @@ def run_trial(model, k_begin, k_end, sf, si, z_seg, extra_seg, out, summ):
     mon, events) indexed by step (length-1 arrays: not kept); z_seg/extra_seg rows are steps
     from k_begin. Allocates the work buffers, then runs :func:`trial_steps`."""
     n = model[4].shape[1]
-    m = 2
+    m = model[0][CI_M]
     D = 2 * n + m
     N = model[3][0].shape[0]
+    model = model[:2] + (own_robot(model[2]),) + model[3:]
     f1 = (
         np.empty(N),
         np.empty(D),
@@ -799,7 +856,7 @@ def trial_steps(model, k_begin, k_end, sf, si, z_seg, extra_seg, out, summ, f1, 
     tests, test_on, test_static, test_level, sweep = model[10:]
     out_traj, out_F, out_res, out_fdi, out_alarm, out_mon, events = out
     n = goals.shape[1]
-    m = 2
+    m = ci[CI_M]
     D = 2 * n + m
     delay, integ = ci[CI_DELAY], ci[CI_INTEG]
     cam_on, cam_period, ctrl_type = ci[CI_CAM_ON] == 1, ci[CI_CAM_PERIOD], ci[CI_CTRL]
@@ -1132,10 +1189,11 @@ def run_trial_ukf(model, umodel, k_begin, k_end, sf, si, z_seg, extra_seg, out, 
     on the corrected estimate); the delayed command is applied; the UKF predicts x̂_k+1|k
     with it (one Euler step of the arm per sigma point); the plant steps."""
     n = model[4].shape[1]
-    m = 2
+    m = model[0][CI_M]
     D = 2 * n + m
     L = 2 * n
     ns = 2 * L + 1
+    model = model[:2] + (own_robot(model[2]),) + model[3:]
     w_k = np.empty(model[3][0].shape[0])
     vecs = (np.empty(D), np.empty(D), np.empty(m), np.empty(D), np.empty(3), np.zeros(D))
     vecs = vecs + (np.empty(n), np.empty(n), np.empty(n))
@@ -1158,7 +1216,7 @@ def ukf_trial_steps(
     Wm, Wc, uf, q_diag, r_diag, thresholds = umodel
     out_traj, out_F, out_res, out_fdi, out_alarm, out_mon, events = out
     n = goals.shape[1]
-    m = 2
+    m = ci[CI_M]
     D = 2 * n + m
     L = 2 * n
     ns = 2 * L + 1
@@ -1303,8 +1361,9 @@ def uaic_step(ci, cf, rp, gp, ctrl, prec, mu, mu_u, iota, u_hist, y, goal):
     :func:`run_trial` (prediction, innovation, Eq. 15 descent, PID f*), state updated in
     place; returns the action μ_u."""
     n = goal.shape[0]
-    m = 2
+    m = ci[CI_M]
     D = 2 * n + m
+    rp = own_robot(rp)
     delay, integ = ci[CI_DELAY], ci[CI_INTEG]
     pred_code, start_code, steps = ci[CI_PRED], ci[CI_START], ci[CI_STEPS]
     cam_code = ci[CI_CAM_MODEL]

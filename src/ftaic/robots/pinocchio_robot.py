@@ -60,6 +60,8 @@ class PinocchioRobot(Robot):
     ee_frame: str
     locked: tuple[str, ...] = ()
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
+    #: reflected rotor inertia added to each joint's diagonal of M (kg·m²); a URDF has none
+    armature: float = 0.0
     task_dim: int = 3
     n: int = field(init=False)
     _model: Any = field(init=False, repr=False)
@@ -73,6 +75,7 @@ class PinocchioRobot(Robot):
             ids = [model.getJointId(name) for name in self.locked]
             model = pin.buildReducedModel(model, ids, pin.neutral(model))
         model.gravity.linear = np.asarray(self.gravity, dtype=float)
+        model.armature = np.full(model.nv, float(self.armature))
         if not model.existFrame(self.ee_frame):
             raise ConfigError(f"robot: no frame {self.ee_frame!r} in {self.urdf}")
         object.__setattr__(self, "_model", model)
@@ -133,6 +136,18 @@ class PinocchioRobot(Robot):
         D = np.array(self._model.damping, dtype=float)
         return _batched(lambda qi, vi, ai: pin.rnea(model, data, qi, vi, ai) + D * vi, q, dq, ddq)
 
+    def max_task_jacobian_gram_eigenvalue(self) -> float:
+        """max λ(JᵀJ) of the end-effector Jacobian over 2000 configurations drawn uniformly
+        within the joint limits (seeded), times 1.1 for the configurations between them."""
+        cached = self.__dict__.get("_gram_max")
+        if cached is None:
+            lo, hi = self.position_limits
+            q = np.random.default_rng(0).uniform(lo, hi, size=(2000, self.n))
+            jac = self.end_effector_jacobian(q)
+            cached = 1.1 * float(np.linalg.eigvalsh(np.swapaxes(jac, -1, -2) @ jac).max())
+            object.__setattr__(self, "_gram_max", cached)
+        return cached
+
     # -- kinematics ------------------------------------------------------------------------
     def end_effector_position(self, q: Array) -> Array:
         pin, model, data, frame = _pinocchio(), self._model, self._data, self._frame
@@ -154,10 +169,22 @@ class PinocchioRobot(Robot):
         return _batched(one, q)
 
 
-def panda() -> PinocchioRobot:
-    """The Franka Emika Panda (7 joints; the fingers locked), end effector ``panda_hand``."""
+#: reflected motor inertia of each Panda joint (kg·m²), as MuJoCo Menagerie's Panda model.
+#: The URDF has none; without it the wrist's inertia about its axis is 0.007 kg·m² and the
+#: authors' K_d = 30 makes the 1 kHz loop unstable (dt K_d / M_77 = 4.5 > 2; docs/panda.md)
+PANDA_ARMATURE = 0.1
+
+
+def panda(gravity_compensation: bool = False) -> PinocchioRobot:
+    """The Franka Emika Panda (7 joints; the fingers locked), end effector ``panda_hand``,
+    with the motors' reflected inertia :data:`PANDA_ARMATURE` on every joint.
+
+    ``gravity_compensation``: its torque interface adds G(q) to the command; the plant seen
+    from the command is then the arm without gravity (:func:`ftaic.robots.make_robot`)."""
     return PinocchioRobot(
         urdf=str(panda_urdf()),
         ee_frame="panda_hand",
         locked=("panda_finger_joint1", "panda_finger_joint2"),
+        gravity=(0.0, 0.0, 0.0) if gravity_compensation else (0.0, 0.0, -9.81),
+        armature=PANDA_ARMATURE,
     )

@@ -9,29 +9,41 @@ import numpy as np
 from ftaic.linalg import matmul
 from ftaic.robots.base import Array, Robot
 
+#: the image plane: the first two coordinates of the end-effector position (x, z of the
+#: planar arm; x, y of a 3-D arm, whose depth z the distortion leaves alone)
+IMAGE_PLANE = 2
+
 
 def barrel_distortion(p: Array, coefficients: tuple[float, float, float]) -> Array:
-    r"""Brown radial distortion about the arm's base.
+    r"""Brown radial distortion about the arm's base, in the image plane.
 
     .. math:: p_d = p\,(1 + K_1 r^2 + K_2 r^4 + K_3 r^6), \quad r = \lVert p \rVert
 
-    ``p`` has shape (..., 2) in metres; the distortion acts in the image plane.
+    ``p`` has shape (..., 2) or (..., 3) in metres. The image plane is the first two
+    coordinates: r is their norm and only they are scaled (a third, depth, passes through).
     """
     k1, k2, k3 = coefficients
-    r2 = np.sum(p * p, axis=-1, keepdims=True)
-    return p * (1.0 + k1 * r2 + k2 * r2**2 + k3 * r2**3)
+    plane = p[..., :IMAGE_PLANE]
+    r2 = np.sum(plane * plane, axis=-1, keepdims=True)
+    distorted = plane * (1.0 + k1 * r2 + k2 * r2**2 + k3 * r2**3)
+    return np.concatenate([distorted, p[..., IMAGE_PLANE:]], axis=-1)
 
 
 def barrel_distortion_jacobian(p: Array, coefficients: tuple[float, float, float]) -> Array:
-    """∂p_d/∂p of :func:`barrel_distortion`, shape (..., 2, 2)."""
+    """∂p_d/∂p of :func:`barrel_distortion`, shape (..., m, m) for p of shape (..., m)."""
     k1, k2, k3 = coefficients
-    r2 = np.sum(p * p, axis=-1)
+    plane = p[..., :IMAGE_PLANE]
+    r2 = np.sum(plane * plane, axis=-1)
     scale = 1.0 + k1 * r2 + k2 * r2**2 + k3 * r2**3
     dscale_dr2 = k1 + 2 * k2 * r2 + 3 * k3 * r2**2
-    eye = np.eye(p.shape[-1])
-    return scale[..., None, None] * eye + 2.0 * dscale_dr2[..., None, None] * (
-        p[..., :, None] * p[..., None, :]
-    )
+    m = p.shape[-1]
+    jac = np.zeros(p.shape[:-1] + (m, m))
+    jac[..., :IMAGE_PLANE, :IMAGE_PLANE] = scale[..., None, None] * np.eye(
+        IMAGE_PLANE
+    ) + 2.0 * dscale_dr2[..., None, None] * (plane[..., :, None] * plane[..., None, :])
+    for c in range(IMAGE_PLANE, m):
+        jac[..., c, c] = 1.0
+    return jac
 
 
 @dataclass(frozen=True)

@@ -182,7 +182,7 @@ def build_run(s: Scenario, source: str = "scenario", free_energy: bool = True) -
 
     ``free_energy=False`` skips evaluating F each step (Monte Carlo runs that need only
     residuals and trajectories; the u-AIC then records F as NaN)."""
-    robot = make_robot(s.robot.model)
+    robot = make_robot(s.robot.model, s.robot.gravity_compensation)
     n, steps = robot.n, s.n_steps
     camera_model = build_camera_model(s, robot)
     controller = build_controller(s, robot, camera_model, free_energy)
