@@ -560,11 +560,11 @@ def check_consistency(s: Scenario, source: str) -> None:
         ("action", (n,)),
     ):
         if not _length_ok(getattr(prec, name), allowed):
-            what = "image coordinate" if name == "camera" else "joint"
+            per = "image coordinate" if name == "camera" else "joint"
             fail(
                 f"controller.precision.{name}",
                 getattr(prec, name),
-                f"expected a number >= 0 or a list of {allowed[0]} numbers >= 0 (one per {what})",
+                f"expected a number >= 0 or a list of {allowed[0]} numbers >= 0 (one per {per})",
             )
     uaic = s.controller.type == "uaic"
     prior_len = (2 * n,) if uaic else (n,)
