@@ -14,6 +14,7 @@ import numpy as np
 
 from ftaic.diagnosis.fdi import SENSOR_NAMES
 from ftaic.diagnosis.isolation import WHOLE_SENSOR
+from ftaic.robots import ROBOT_DIMS
 from ftaic.scenario import Scenario
 from ftaic.sim.result import SimulationResult
 
@@ -87,12 +88,11 @@ def isolation_correct(
     """Whether an isolation names the faulty sensor, and its channel: the whole sensor is
     right when every channel was faulty, one channel when it was among the faulty ones; the
     camera counts as right whether isolated as a whole or by its dominant axis."""
-    width = 2 if sensor == "camera" else n
     same_sensor = SENSOR_NAMES[isolated_sensor] == sensor
     if sensor == "camera" and same_sensor:
         return True
-    if isolated_channel == WHOLE_SENSOR:
-        return same_sensor and len(channels) == width
+    if isolated_channel == WHOLE_SENSOR:  # a joint sensor (n channels), or the wrong sensor
+        return same_sensor and len(channels) == n
     return same_sensor and isolated_channel in channels
 
 
@@ -112,7 +112,9 @@ def diagnose_faults(result: SimulationResult, scenario: Scenario) -> list[FaultD
         channels = (
             f.channels
             if f.channels is not None
-            else list(range(2 if f.sensor == "camera" else result.n))
+            else list(
+                range(ROBOT_DIMS[scenario.robot.model][1] if f.sensor == "camera" else result.n)
+            )
         )
         correct = None
         if iso is not None:
