@@ -186,3 +186,22 @@ def test_panda_scenario_with_two_joints_is_one_clear_line(tmp_path):
     with pytest.raises(ConfigError) as info:
         load_scenario(path)
     assert "robot.q0" in str(info.value) and "7 joint angles" in str(info.value)
+
+
+def test_a_panda_campaign_runs_through_the_command_line(tmp_path):
+    """`ftaic campaign` on the Panda: both variants on every trial, none failed, and the
+    summary written."""
+    import pandas as pd
+    from typer.testing import CliRunner
+
+    from ftaic.cli import app
+
+    spec = SCENARIOS.parent / "tests" / "data" / "tiny_panda_campaign.toml"
+    result = CliRunner().invoke(app, ["campaign", str(spec), "--out", str(tmp_path / "c")])
+    assert result.exit_code == 0, result.output
+    table = pd.read_parquet(tmp_path / "c" / "trials.parquet")
+    assert len(table) == 8 and set(table["variant"]) == {"uaic_dyn", "ukf_nis"}
+    assert (table["status"] == "ok").all(), table["error"].dropna().tolist()
+    faulty = table[~table["healthy"]] if "healthy" in table else table
+    assert len(faulty) > 0
+    assert (tmp_path / "c" / "summary.csv").exists()

@@ -57,10 +57,26 @@ def test_shipped_scenario_loads_and_round_trips(path: Path, tmp_path: Path):
 def test_shipped_scenario_builds_with_a_stable_gradient_step(path: Path):
     # the exact camera map instead of the GP keeps this fast; the stability bound is the same
     s = load_scenario(path).updated({"sensors": {"camera": {"model": "exact"}}})
+    if s.robot.model == "panda":
+        pytest.importorskip(
+            "pinocchio", reason="the Panda needs the panda extra: pip install 'ftaic[panda]'"
+        )
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the dt·kappa_mu·lambda_max(H) >= 1 warning fails
         setup = build_run(s, source=str(path))
     assert setup.n_steps == s.n_steps
+
+
+def test_panda_without_the_extra_is_one_line_naming_it(monkeypatch):
+    """With Pinocchio missing, a Panda scenario still loads, and building it says what to
+    install (the CLI prints that line and exits 2)."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pinocchio", None)  # import pinocchio -> ImportError
+    s = load_scenario(SCENARIOS / "panda_healthy.toml")
+    with pytest.raises(ConfigError) as info:
+        build_run(s)
+    assert "\n" not in str(info.value) and "pip install 'ftaic[panda]'" in str(info.value)
 
 
 def test_round_trip_with_every_optional_field(tmp_path: Path):

@@ -142,7 +142,9 @@ def bench(
     for _ in range(calls):
         ctrl.step(y, goal)
     step_us = (time.perf_counter() - t) / calls * 1e6
+    panda = panda_bench(Path(scenario_path).parent / "panda_encoder_fault.toml", say)
     return {
+        **panda,
         "scenario": s.name,
         "steps": K,
         "reference_run_s": ref,
@@ -162,6 +164,68 @@ def bench(
         "step_api_us": step_us,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "machine": machine(),
+    }
+
+
+def panda_bench(path: Path, say) -> dict[str, Any]:  # noqa: ANN001 - a progress callback
+    """The Panda (issue #6), if the ``panda`` extra is installed and ``path`` exists: a 20 s
+    run with FDI on one core, its reference on the first 2 s (per-step costs side by side),
+    and one forward-dynamics call compiled (inside numba) and through Pinocchio's Python API."""
+    try:
+        import pinocchio as pin
+    except ImportError:
+        return {"panda": "skipped: pip install 'ftaic[panda]'"}
+    if not path.exists():
+        return {"panda": f"skipped: no {path}"}
+    from ftaic.diagnosis.calibration import calibration_for
+    from ftaic.fast.chain import pack_chain, repeat_forward_dynamics
+    from ftaic.fast.driver import run_batch_fast, warm_up
+    from ftaic.sim.build import build_run
+    from ftaic.sim.closed_loop import run_batch
+
+    s = load_scenario(path)
+    say("Panda: calibration (cached after the first time)")
+    setup = build_run(s).with_calibration(calibration_for(s))
+    warm_up(setup)
+    say("Panda: fast path, one 20 s run with FDI on one core (best of 3)")
+    fast = _best_of(3, lambda: run_batch_fast(setup, [1], workers=1))
+    say("Panda: reference path, the first 2 s")
+    short = s.updated(
+        {"simulation": {"duration": 2.0}, "targets": [s.targets[0].model_dump()], "faults": []}
+    )
+    short_setup = build_run(short).with_calibration(calibration_for(s))
+    t = time.perf_counter()
+    run_batch(short_setup, [1])
+    ref_step = (time.perf_counter() - t) / short_setup.n_steps
+    from ftaic.robots.pinocchio_robot import PinocchioRobot
+
+    robot = setup.robot
+    assert isinstance(robot, PinocchioRobot)
+    rp = pack_chain(robot)
+    q, dq, u = np.asarray(s.robot.q0), np.full(robot.n, 0.3), np.full(robot.n, 1.0)
+    ddq = np.empty(robot.n)
+    repeat_forward_dynamics(rp, q, dq, u, ddq, 10)
+    calls = 100_000
+    compiled = _best_of(3, lambda: repeat_forward_dynamics(rp, q, dq, u, ddq, calls)) / calls
+    model, data = robot._model, robot._model.createData()
+    python_calls = 20_000
+    tau = u - np.asarray(model.damping) * dq
+
+    def through_python() -> None:
+        for _ in range(python_calls):
+            pin.aba(model, data, q, dq, tau)
+
+    pinocchio_call = _best_of(3, through_python) / python_calls
+    K = setup.n_steps
+    return {
+        "panda_scenario": s.name,
+        "panda_fast_run_s": fast,
+        "panda_fast_us_per_step": fast / K * 1e6,
+        "panda_reference_us_per_step": ref_step * 1e6,
+        "panda_speedup": ref_step * K / fast,
+        "panda_gp_points": s.sensors.camera.gp_points,
+        "panda_forward_dynamics_compiled_us": compiled * 1e6,
+        "panda_aba_pinocchio_python_us": pinocchio_call * 1e6,
     }
 
 

@@ -342,6 +342,22 @@ def bench(
     table.add_row("compile, warm cache", f"{r['compile_warm_s']:.2f} s")
     table.add_row("step API, per call", f"{r['step_api_us']:.1f} µs")
     table.add_row("peak memory", f"{r['peak_rss_mb']:.0f} MB")
+    if "panda_fast_run_s" in r:
+        table.add_row(
+            f"Panda, one 20 s run with FDI (1 core, GP N = {r['panda_gp_points']})",
+            f"{r['panda_fast_run_s'] * 1e3:.0f} ms ({r['panda_fast_us_per_step']:.1f} µs/step)",
+        )
+        table.add_row(
+            "Panda, reference path",
+            f"{r['panda_reference_us_per_step']:.0f} µs/step ({r['panda_speedup']:.0f}× slower)",
+        )
+        table.add_row(
+            "Panda forward dynamics: compiled / pin.aba from Python",
+            f"{r['panda_forward_dynamics_compiled_us']:.2f} / "
+            f"{r['panda_aba_pinocchio_python_us']:.2f} µs",
+        )
+    else:
+        table.add_row("Panda", str(r.get("panda", "skipped")))
     Console().print(table)
     if json_out is not None:
         write_json(r, json_out)

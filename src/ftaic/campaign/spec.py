@@ -47,6 +47,7 @@ from pydantic import (
 )
 
 from ftaic.errors import ConfigError
+from ftaic.robots import ROBOT_DIMS
 from ftaic.scenario import (
     _BOUND_ERRORS,
     Scenario,
@@ -77,8 +78,6 @@ FAULT_PARAMETER: dict[str, str] = {
 }
 #: kinds whose magnitude gets a random sign
 SIGNED_KINDS = frozenset({"bias", "drift"})
-#: dimension of the camera reading (image coordinates of the planar end effector)
-CAMERA_DIM = 2
 #: scenario keys that the sampler sets for every trial: a variant may not override them
 SAMPLER_KEYS: tuple[tuple[str, ...], ...] = (
     ("simulation", "seed"),
@@ -327,7 +326,12 @@ class Campaign(_Section):
 
     def sensor_dim(self, sensor: str) -> int:
         """Number of channels of a sensor."""
-        return CAMERA_DIM if sensor == "camera" else self.n_joints
+        return self.camera_dim if sensor == "camera" else self.n_joints
+
+    @property
+    def camera_dim(self) -> int:
+        """Coordinates the camera sees (the base scenario's robot)."""
+        return ROBOT_DIMS[self.base_scenario.robot.model][1]
 
     def is_healthy(self, i: int) -> bool:
         """Whether trial i has no sensor fault (the ``healthy_every`` pattern)."""

@@ -65,6 +65,8 @@ def false_alarms(result: SimulationResult, scenario: Scenario) -> tuple[int, int
 
 
 def observable_step(result: SimulationResult, scenario: Scenario, i: int) -> int | None:
+    """When fault i first shows: its onset, or for a freeze the first step its channel is
+    3σ away from the true value (onset too when the run did not record the sensor)."""
     f = scenario.faults[i]
     k0 = scenario.step_of(f.t_start)
     if f.kind != "freeze":
@@ -76,6 +78,8 @@ def observable_step(result: SimulationResult, scenario: Scenario, i: int) -> int
         truth, reading, sigma = result.dq, result.y_dq, scenario.sensors.velocity.sigma
     else:
         return k0  # the camera's truth is not recorded: its freeze counts from onset
+    if reading.shape[0] <= k0 or truth.shape[0] <= k0:
+        return k0  # the sensor's reading or truth was not recorded
     frozen = reading[k0, channels]
     gap = np.abs(truth[k0:, channels] - frozen).max(axis=1)
     idx = np.flatnonzero(gap > 3 * max(sigma, 1e-12))

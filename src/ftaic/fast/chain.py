@@ -408,3 +408,11 @@ def chain_integrate_into(code, rp, q, dq, u, dt, q_out, dq_out):
 def chain_work_offset(rp, j):
     """Where work vector j (length n) starts; 14 and 15 are free for callers."""
     return _vector(int(rp[1]), j)
+
+
+@hot
+def repeat_forward_dynamics(rp, q, dq, u, ddq, count):
+    """``count`` calls of :func:`chain_forward_dynamics_into` (the benchmark's per-call cost
+    inside compiled code, without Python's call overhead)."""
+    for _ in range(count):
+        chain_forward_dynamics_into(rp, q, dq, u, ddq)
