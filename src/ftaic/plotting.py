@@ -22,15 +22,24 @@ def plot_response(
     fig, axes = plt.subplots(3, 1, figsize=(8, 8.5), sharex=True, constrained_layout=True)
     t = result.t
     ax = axes[0]
+    many = result.n > 3  # one legend entry per joint, the line styles said once
     for j in range(result.n):
         c = COLORS[j % len(COLORS)]
-        ax.plot(t, result.q[:, j], color=c, lw=1.6, label=f"$q_{j + 1}$ (true)")
         ax.plot(
-            t, result.mu_q[:, j], color=c, lw=1.0, ls="--", label=f"$\\mu_{{q,{j + 1}}}$ (belief)"
+            t, result.q[:, j], color=c, lw=1.6, label=f"$q_{j + 1}$" + ("" if many else " (true)")
         )
-        ax.plot(t, result.goal[:, j], color=c, lw=0.9, ls=":", label=f"$\\mu_{{d,{j + 1}}}$ (goal)")
+        belief = f"$\\mu_{{q,{j + 1}}}$ (belief)"
+        ax.plot(t, result.mu_q[:, j], color=c, lw=1.0, ls="--", label=None if many else belief)
+        goal = f"$\\mu_{{d,{j + 1}}}$ (goal)"
+        ax.plot(t, result.goal[:, j], color=c, lw=0.9, ls=":", label=None if many else goal)
     ax.set_ylabel("joint angle (rad)")
-    ax.legend(ncol=result.n, fontsize=8, loc="best")
+    if many:
+        ax.plot([], [], color="k", lw=1.6, label="true")
+        ax.plot([], [], color="k", lw=1.0, ls="--", label="belief")
+        ax.plot([], [], color="k", lw=0.9, ls=":", label="goal")
+        ax.legend(ncol=5, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.08))
+    else:
+        ax.legend(ncol=result.n, fontsize=8, loc="best")
     ax.set_title(
         f"{result.scenario_name}: {result.controller.upper()} response, seed {result.seeds[0]}"
     )
@@ -38,7 +47,7 @@ def plot_response(
     for j in range(result.n):
         ax.plot(t, result.u[:, j], color=COLORS[j % len(COLORS)], lw=1.0, label=f"$u_{j + 1}$")
     ax.set_ylabel("applied torque (N·m)")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, ncol=1 if result.n <= 3 else 4)
     ax = axes[2]
     f = result.F - np.nanmin(result.F) + 1e-12
     ax.semilogy(t, f, color="k", lw=0.8, label="$F - \\min F$")
