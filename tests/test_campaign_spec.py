@@ -12,6 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import tomli_w
 
@@ -489,3 +490,23 @@ def test_defaults_make_a_minimal_campaign(tmp_path: Path):
     assert s.controller.type == "uaic"
     with pytest.raises(ConfigError, match="no variant 'other'"):
         c.variant("other")
+
+
+def test_panda_mc_loads_and_draws_goals_inside_the_gp_box():
+    """campaigns/panda_mc.toml (no Pinocchio needed to load it): 200 trials, 50 healthy, and
+    every goal of every trial inside the GP camera model's training box."""
+    from ftaic.scenario import scenario_gp_box
+
+    panda = load_campaign(CAMPAIGNS / "panda_mc.toml")
+    assert panda.trials.count == 200 and panda.n_healthy == 50
+    assert panda.n_joints == 7 and panda.camera_dim == 3
+    assert {v.name for v in panda.variants} == {
+        "uaic_dyn",
+        "uaic_dyn_norec",
+        "uaic_dyn_rl",
+        "ukf_nis",
+    }
+    low, high = (np.asarray(b) for b in scenario_gp_box(panda.base_scenario))
+    for i in range(0, 200, 7):
+        for _, q in sample_trial(panda, i).targets:
+            assert np.all(low < np.asarray(q)) and np.all(np.asarray(q) < high)

@@ -71,6 +71,7 @@ def test_compiled_chain_equals_pinocchio(compensated):
         chain_end_effector_into(rp, q, True, p, J)
         errs["p"] = max(errs["p"], rel_err(p, robot.end_effector_position(q)))
         errs["J"] = max(errs["J"], rel_err(J, robot.end_effector_jacobian(q)))
+    print(f"compiled chain vs Pinocchio (compensated={compensated}):", errs)
     assert max(errs.values()) <= REL, errs
 
 
@@ -205,3 +206,20 @@ def test_a_panda_campaign_runs_through_the_command_line(tmp_path):
     faulty = table[~table["healthy"]] if "healthy" in table else table
     assert len(faulty) > 0
     assert (tmp_path / "c" / "summary.csv").exists()
+
+
+def test_step_api_replays_the_reference_commands_on_the_panda():
+    from ftaic.control import UAIC
+    from ftaic.sim.closed_loop import run_batch
+
+    s = short_panda("healthy")
+    ref = run_batch(build_run(s), [3]).trial(0)
+    ctrl = UAIC.from_scenario(s)
+    commands = np.array(
+        [
+            ctrl.step(np.concatenate([ref.y_q[k], ref.y_dq[k], ref.y_v[k]]), ref.goal[k]).copy()
+            for k in range(len(ref.t))
+        ]
+    )
+    scale = np.maximum(1.0, np.abs(ref.u[1:]))  # one step of control delay
+    assert np.max(np.abs(commands[:-1] - ref.u[1:]) / scale) <= 1e-9

@@ -45,7 +45,7 @@ def pack_chain(robot) -> np.ndarray:  # noqa: ANN001 - a PinocchioRobot
     model = robot._model
     n = int(model.nv)
     parents = list(model.parents)
-    if parents != list(range(-1, n)) and parents != [0] + list(range(n)):
+    if parents != [0] + list(range(n)):
         raise ValueError("the fast path runs serial chains (each joint's parent the previous)")
     if model.nq != n:
         raise ValueError("the fast path runs revolute joints (nq = nv)")
@@ -53,6 +53,8 @@ def pack_chain(robot) -> np.ndarray:  # noqa: ANN001 - a PinocchioRobot
     axes["JointModelRZ"] = (0.0, 0.0, 1.0)
     frame = model.frames[robot._frame]
     parent = int(frame.parentJoint if hasattr(frame, "parentJoint") else frame.parent)
+    if parent < 1:
+        raise ValueError("the fast path needs an end-effector frame on a moving joint")
     size = HEADER + JOINT * n + FRAME + BODY * n + 2 * n * n + VECTORS * n
     rp = np.zeros(size)
     rp[0], rp[1] = CHAIN, n
