@@ -23,6 +23,7 @@ from ftaic.sim.closed_loop import prepared_setup  # noqa: E402
 from .conftest import SCENARIOS  # noqa: E402
 
 SEEDS = list(range(1, 21))
+pytestmark = pytest.mark.slow
 
 
 def runs(which: str, changes: dict | None = None):
