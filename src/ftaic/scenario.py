@@ -384,9 +384,10 @@ def _strip_optional(annotation: Any) -> Any:
             return annotation
 
 
-def _section_at(loc: tuple) -> type[BaseModel] | None:
-    """The section model that the location ``loc`` points into (None if not a section)."""
-    annotation: Any = Scenario
+def _section_at(loc: tuple, root: type[BaseModel] | None = None) -> type[BaseModel] | None:
+    """The section model that the location ``loc`` points into, from ``root`` (default the
+    scenario; the campaign file passes its own model); None if not a section."""
+    annotation: Any = Scenario if root is None else root
     for item in loc:
         annotation = _strip_optional(annotation)
         if isinstance(item, int):

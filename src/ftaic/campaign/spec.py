@@ -58,8 +58,8 @@ from ftaic.scenario import (
     _key,
     _lookup,
     _path,
+    _section_at,
     _show,
-    _strip_optional,
     load_scenario,
     scenario_from_dict,
 )
@@ -404,28 +404,6 @@ _REQUIRED: dict[str, str] = {
 }
 
 
-def _campaign_section_at(loc: tuple) -> type[BaseModel] | None:
-    """The campaign section model that ``loc`` points into (None if not a section)."""
-    annotation: Any = Campaign
-    for item in loc:
-        annotation = _strip_optional(annotation)
-        if isinstance(item, int):
-            if typing.get_origin(annotation) is not list:
-                return None
-            annotation = _strip_optional(typing.get_args(annotation)[0])
-        elif isinstance(annotation, type) and issubclass(annotation, BaseModel):
-            field = annotation.model_fields.get(str(item))
-            if field is None:
-                return None
-            annotation = field.annotation
-        else:
-            return None
-    annotation = _strip_optional(annotation)
-    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
-        return annotation
-    return None
-
-
 def _format_campaign_error(exc: ValidationError, source: str, data: dict) -> str:
     """One line: file, key path, value received, what is expected (first problem only).
 
@@ -436,7 +414,7 @@ def _format_campaign_error(exc: ValidationError, source: str, data: dict) -> str
     raw = tuple(err["loc"])
     if err["type"] == "extra_forbidden":
         key = str(raw[-1])
-        section = _campaign_section_at(raw[:-1])
+        section = _section_at(raw[:-1], Campaign)
         allowed = list(section.model_fields) if section is not None else []
         close = difflib.get_close_matches(key, allowed, n=1, cutoff=0.6)
         got = f"got {key} = {_show(_lookup(data, raw), 50)}"
