@@ -135,12 +135,32 @@ def integrate2_into(code, rp, q, dq, u, dt, q_out, dq_out):
 
 @hot
 def exact_camera_into(rp, dist, q, want_jac, g, J):
-    """y_v = p (1 + K1 r² + K2 r⁴ + K3 r⁶) of the end effector p(q) (DistortedCamera); a
-    chain's p is 3-D, distorted in the image plane (x, y) with r² = x² + y²."""
-    if rp[0] != CHAIN:
-        exact_camera2_into(rp[1:], dist, q, want_jac, g, J)
-        return
-    chain_end_effector_into(rp, q, want_jac, g, J)
+    """y_v = p (1 + K1 r² + K2 r⁴ + K3 r⁶) of the end effector p(q) (DistortedCamera): the
+    planar arm's p = (x, z), or a chain's 3-D p distorted in its image plane (x, y)."""
+    if rp[0] == CHAIN:
+        chain_end_effector_into(rp, q, want_jac, g, J)
+    else:
+        end_effector2_into(rp[1:], q, want_jac, g, J)
+    distort_image_plane_into(dist, want_jac, g, J)
+
+
+@hot
+def end_effector2_into(rp, q, want_jac, p, J):
+    """The planar arm's p = (x, z) and, if asked, ∂p/∂q (Planar2DOF.end_effector_*)."""
+    s1, c1 = math.sin(q[0]), math.cos(q[0])
+    s12, c12 = math.sin(q[0] + q[1]), math.cos(q[0] + q[1])
+    p[0] = rp[4] * c1 + rp[5] * c12
+    p[1] = rp[4] * s1 + rp[5] * s12
+    if want_jac:
+        J[0, 0], J[0, 1] = -rp[4] * s1 - rp[5] * s12, -rp[5] * s12
+        J[1, 0], J[1, 1] = rp[4] * c1 + rp[5] * c12, rp[5] * c12
+
+
+@hot
+def distort_image_plane_into(dist, want_jac, g, J):
+    """In place: the image-plane coordinates g[0:2] ← g (1 + K1 r² + K2 r⁴ + K3 r⁶) with
+    r² = g0² + g1², and J's first two rows ← ∂p_d/∂p J (barrel_distortion[_jacobian]);
+    J ← 0 when no Jacobian is asked for. A third coordinate (depth) is left alone."""
     p0, p1 = g[0], g[1]
     r2 = p0 * p0 + p1 * p1
     scale = 1.0 + dist[0] * r2 + dist[1] * r2**2 + dist[2] * r2**3
@@ -157,32 +177,6 @@ def exact_camera_into(rp, dist, q, want_jac, g, J):
         f0, f1 = J[0, k], J[1, k]
         J[0, k] = d00 * f0 + d01 * f1
         J[1, k] = d01 * f0 + d11 * f1
-
-
-@hot
-def exact_camera2_into(rp, dist, q, want_jac, g, J):
-    """:func:`exact_camera_into` for the planar arm, on scalars."""
-    s1, c1 = math.sin(q[0]), math.cos(q[0])
-    s12, c12 = math.sin(q[0] + q[1]), math.cos(q[0] + q[1])
-    p0 = rp[4] * c1 + rp[5] * c12
-    p1 = rp[4] * s1 + rp[5] * s12
-    r2 = p0 * p0 + p1 * p1
-    scale = 1.0 + dist[0] * r2 + dist[1] * r2**2 + dist[2] * r2**3
-    g[0], g[1] = p0 * scale, p1 * scale
-    if not want_jac:
-        J[0, 0] = J[0, 1] = J[1, 0] = J[1, 1] = 0.0
-        return
-    ds = dist[0] + 2 * dist[1] * r2 + 3 * dist[2] * r2**2
-    d00 = scale + 2.0 * ds * (p0 * p0)
-    d01 = 0.0 + 2.0 * ds * (p0 * p1)
-    d10 = 0.0 + 2.0 * ds * (p1 * p0)
-    d11 = scale + 2.0 * ds * (p1 * p1)
-    f00, f01 = -rp[4] * s1 - rp[5] * s12, -rp[5] * s12
-    f10, f11 = rp[4] * c1 + rp[5] * c12, rp[5] * c12
-    J[0, 0] = d00 * f00 + d01 * f10
-    J[0, 1] = d00 * f01 + d01 * f11
-    J[1, 0] = d10 * f00 + d11 * f10
-    J[1, 1] = d10 * f01 + d11 * f11
 
 
 @hot
