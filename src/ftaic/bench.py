@@ -185,7 +185,8 @@ def panda_bench(path: Path, say) -> dict[str, Any]:  # noqa: ANN001 - a progress
 
     s = load_scenario(path)
     say("Panda: calibration (cached after the first time)")
-    setup = build_run(s).with_calibration(calibration_for(s))
+    calibration = calibration_for(s)
+    setup = build_run(s).with_calibration(calibration)
     warm_up(setup)
     say("Panda: fast path, one 20 s run with FDI on one core (best of 3)")
     fast = _best_of(3, lambda: run_batch_fast(setup, [1], workers=1))
@@ -193,7 +194,7 @@ def panda_bench(path: Path, say) -> dict[str, Any]:  # noqa: ANN001 - a progress
     short = s.updated(
         {"simulation": {"duration": 2.0}, "targets": [s.targets[0].model_dump()], "faults": []}
     )
-    short_setup = build_run(short).with_calibration(calibration_for(s))
+    short_setup = build_run(short).with_calibration(calibration)
     t = time.perf_counter()
     run_batch(short_setup, [1])
     ref_step = (time.perf_counter() - t) / short_setup.n_steps

@@ -85,7 +85,7 @@ def pack_chain(robot) -> np.ndarray:  # noqa: ANN001 - a PinocchioRobot
 
 
 @hot
-def _joint(rp, i):
+def _joint(i):
     return HEADER + JOINT * i
 
 
@@ -109,10 +109,10 @@ def _vector(n, j):
 
 
 @hot
-def _rot_t(rp, r, x, out, o):
-    """out[o:o+3] = Rᵀ x with R = rp[r:r+9] (row-major), x a 3-tuple."""
+def _rot_t(rp, r, x, o):
+    """rp[o:o+3] = Rᵀ x with R = rp[r:r+9] (row-major), x a 3-tuple."""
     for c in range(3):
-        out[o + c] = rp[r + c] * x[0] + rp[r + 3 + c] * x[1] + rp[r + 6 + c] * x[2]
+        rp[o + c] = rp[r + c] * x[0] + rp[r + 3 + c] * x[1] + rp[r + 6 + c] * x[2]
 
 
 @hot
@@ -139,7 +139,7 @@ def chain_placements(rp, q):
     p_i = p_placement, into the work space."""
     n = int(rp[1])
     for i in range(n):
-        o, b = _joint(rp, i), _body(n, i)
+        o, b = _joint(i), _body(n, i)
         ax, ay, az = rp[o + 12], rp[o + 13], rp[o + 14]
         s, c = math.sin(q[i]), math.cos(q[i])
         t = 1.0 - c
@@ -202,7 +202,7 @@ def chain_end_effector_into(rp, q, want_jac, p, J):
             for r in range(rows):
                 J[r, k] = 0.0
             continue
-        bk, ok = _body(n, k), _joint(rp, k)
+        bk, ok = _body(n, k), _joint(k)
         z0, z1, z2 = _rot(rp, bk + 30, rp[ok + 12], rp[ok + 13], rp[ok + 14])
         c0, c1, c2 = _cross(z0, z1, z2, p0 - rp[bk + 39], p1 - rp[bk + 40], p2 - rp[bk + 41])
         col = (c0, c1, c2)
@@ -219,7 +219,7 @@ def _rnea_placed(rp, dq, ddq, gravity, tau):
     n = int(rp[1])
     gx, gy, gz = (rp[2], rp[3], rp[4]) if gravity else (0.0, 0.0, 0.0)
     for i in range(n):
-        o, b = _joint(rp, i), _body(n, i)
+        o, b = _joint(i), _body(n, i)
         if i == 0:
             w, v, al, a = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (-gx, -gy, -gz)
         else:
@@ -232,16 +232,16 @@ def _rnea_placed(rp, dq, ddq, gravity, tau):
         ax, ay, az = rp[o + 12], rp[o + 13], rp[o + 14]
         # velocity: v_i = X_i v_parent + S q̇
         t0, t1, t2 = _cross(w[0], w[1], w[2], px, py, pz)
-        _rot_t(rp, b, w, rp, b + 12)
-        _rot_t(rp, b, (v[0] + t0, v[1] + t1, v[2] + t2), rp, b + 15)
+        _rot_t(rp, b, w, b + 12)
+        _rot_t(rp, b, (v[0] + t0, v[1] + t1, v[2] + t2), b + 15)
         wp0, wp1, wp2 = rp[b + 12], rp[b + 13], rp[b + 14]  # R_iᵀ ω_parent
         rp[b + 12] += ax * dq[i]
         rp[b + 13] += ay * dq[i]
         rp[b + 14] += az * dq[i]
         # acceleration: a_i = X_i a_parent + S q̈ + v_i ×m S q̇
         t0, t1, t2 = _cross(al[0], al[1], al[2], px, py, pz)
-        _rot_t(rp, b, al, rp, b + 18)
-        _rot_t(rp, b, (a[0] + t0, a[1] + t1, a[2] + t2), rp, b + 21)
+        _rot_t(rp, b, al, b + 18)
+        _rot_t(rp, b, (a[0] + t0, a[1] + t1, a[2] + t2), b + 21)
         s0, s1, s2 = ax * dq[i], ay * dq[i], az * dq[i]
         c0, c1, c2 = _cross(wp0, wp1, wp2, s0, s1, s2)
         rp[b + 18] += ax * ddq[i] + c0
@@ -280,7 +280,7 @@ def _rnea_placed(rp, dq, ddq, gravity, tau):
         rp[b + 24], rp[b + 25], rp[b + 26] = fi
         rp[b + 27], rp[b + 28], rp[b + 29] = ni
     for i in range(n - 1, -1, -1):
-        o, b = _joint(rp, i), _body(n, i)
+        o, b = _joint(i), _body(n, i)
         tau[i] = rp[o + 12] * rp[b + 27] + rp[o + 13] * rp[b + 28] + rp[o + 14] * rp[b + 29]
         tau[i] += rp[o + 29] * ddq[i]
         if i > 0:  # f_parent += X_iᵀ f_i: (R f, R n + p × R f)
@@ -334,7 +334,7 @@ def chain_forward_dynamics_into(rp, q, dq, u, ddq):
         rp[zero + j] = 0.0
     _rnea_placed(rp, dq, rp[zero : zero + n], True, rp[nle : nle + n])
     for i in range(n):
-        rp[b + i] = u[i] - rp[_joint(rp, i) + 28] * dq[i] - rp[nle + i]
+        rp[b + i] = u[i] - rp[_joint(i) + 28] * dq[i] - rp[nle + i]
     for i in range(n):  # Cholesky M = L Lᵀ
         for j in range(i + 1):
             acc = M[i, j]
