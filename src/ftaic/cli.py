@@ -1,6 +1,7 @@
 """The ``ftaic`` command line: parse, load, call one library function, write files.
 
-Exit codes (SPEC §11): 0 ok, 2 user error (bad file, bad option), 1 internal error.
+Exit codes (docs/conventions.md#command-line-and-exit-codes): 0 ok, 2 user error (bad file,
+bad option), 1 internal error.
 """
 
 from __future__ import annotations
@@ -99,7 +100,9 @@ def _name_source(text: str, path: str) -> str:
 
 @app.command()
 def simulate(
-    scenario: Annotated[Path, typer.Argument(help="Scenario TOML file (SPEC §10).")],
+    scenario: Annotated[
+        Path, typer.Argument(help="Scenario TOML file (docs/conventions.md#scenario-files).")
+    ],
     out: Annotated[Path, typer.Option("--out", help="Output folder.")],
     seed: Annotated[
         int | None,
@@ -129,7 +132,9 @@ def simulate(
     with warnings.catch_warnings(), _progress(f"simulate {s.name}") as bar:
         warnings.showwarning = functools.partial(_show_warning, source=str(scenario))
         task = bar.add_task("run", total=s.n_steps)
-        try:  # the build checks the gradient step's stability (SPEC §5)
+        # the build checks the gradient step's stability
+        # (docs/conventions.md#stability-of-the-belief-step)
+        try:
             result = run(
                 s,
                 progress=lambda k, total: bar.update(task, completed=k),
@@ -196,7 +201,8 @@ def calibrate(
         typer.Option("--reference", help="Run the NumPy reference path, not the compiled one."),
     ] = False,
 ) -> None:
-    """Healthy residual moments and run-level statistics of the detector (SPEC §8)."""
+    """Healthy residual moments and run-level statistics of the detector
+    (docs/conventions.md#fault-detection)."""
     from ftaic.scenario import load_scenario
 
     s = load_scenario(scenario)
@@ -473,9 +479,10 @@ def _run(argv: list[str] | None) -> int:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Entry point (``argv`` defaults to ``sys.argv[1:]``). Exit codes (SPEC §11): 0 ok; 2 user
-    error (bad scenario file, option or argument: one line on stderr, no traceback); 1 internal
-    error (a bug: the traceback is printed)."""
+    """Entry point (``argv`` defaults to ``sys.argv[1:]``). Exit codes
+    (docs/conventions.md#command-line-and-exit-codes): 0 ok; 2 user error (bad scenario file,
+    option or argument: one line on stderr, no traceback); 1 internal error (a bug: the
+    traceback is printed)."""
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", module="sklearn")
         warnings.showwarning = _show_warning

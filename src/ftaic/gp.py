@@ -1,4 +1,5 @@
-r"""Gaussian-process camera model g_v(μ_q) with closed-form Jacobian (paper §III-B, SPEC §4).
+r"""Gaussian-process camera model g_v(μ_q) with closed-form Jacobian (paper §III-B,
+docs/conventions.md#gp-camera-model).
 
 Kernel, Eq. (13) of the paper, one squared-exponential ARD kernel shared by both outputs:
 
@@ -62,7 +63,7 @@ def training_data(robot: Robot, settings: GPSettings) -> tuple[Array, Array]:
     """Noisy distorted camera readings at N configurations spread uniformly over the box.
 
     ``design = "sobol"`` (default) takes a scrambled Sobol sequence, ``"uniform"`` i.i.d.
-    uniform draws (SPEC §4's literal reading). Both are uniform over the box; the Sobol points
+    uniform draws (the earlier default). Both are uniform over the box; the Sobol points
     cover its edges more evenly, which is where the GP errs most (see docs/decisions.md).
     """
     rng = np.random.default_rng(settings.seed)

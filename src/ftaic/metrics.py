@@ -1,4 +1,5 @@
-"""Performance metrics of a run (SPEC §12), computed from a :class:`SimulationResult`."""
+"""Performance metrics of a run (docs/conventions.md#metrics), computed from a
+:class:`SimulationResult`."""
 
 from __future__ import annotations
 
@@ -97,7 +98,8 @@ def overshoot_pct(result: SimulationResult) -> list[list[float]]:
 
 
 def summary(result: SimulationResult) -> dict:
-    """The ``summary.json`` fields of SPEC §11 (FDI fields filled in by the FDI layer)."""
+    """The ``summary.json`` fields of docs/conventions.md#output-files (FDI fields filled in
+    by the FDI layer)."""
     from ftaic import __version__
 
     e_ss = steady_state_error(result)

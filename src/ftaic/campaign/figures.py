@@ -53,7 +53,8 @@ DPI = 150
 #: the sensors a fault can hit (rows of the confusion matrix), and the isolation outcomes
 SENSORS = ("encoder", "velocity", "camera")
 ISOLATED = (*SENSORS, "none")
-#: fault kinds in the order of SPEC §3 (x groups of the delay figure)
+#: fault kinds in the order of docs/conventions.md#faults-and-disturbances (x groups of the delay
+#: figure)
 FAULT_KINDS = ("freeze", "bias", "drift", "gain", "noise", "dropout")
 #: the threshold factors c of the detection vs false-alarm sweep (c = 1 is included exactly)
 ROC_FACTORS = np.unique(np.concatenate([np.logspace(-1.0, 4.0, 201), [1.0]]))

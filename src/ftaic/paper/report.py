@@ -20,8 +20,9 @@ CASES = {
 
 def table1_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
     """16 rows: medians over seeds. e_ss is the *belief* error μ_q − q over the last 1 s of
-    the run (the reading that matches the paper's Table I, SPEC §12); the tracking error
-    μ_d − q over the same window is given beside it. RMSE: belief RMSE over the whole run."""
+    the run (the reading that matches the paper's Table I, docs/conventions.md#metrics); the
+    tracking error μ_d − q over the same window is given beside it. RMSE: belief RMSE over the
+    whole run."""
     rows = []
     for (fault, recovery), key in CASES.items():
         case = results[key]
@@ -64,7 +65,8 @@ def write_table1(results: dict[str, Any], out: Path) -> list[dict[str, Any]]:
         f"# Table I, reproduced (medians over {seeds} seeds)",
         "",
         "e_ss is the **belief** error μ_q − q averaged over the last 1 s of the run (the paper's",
-        "values match this reading, SPEC §12); the tracking error μ_d − q is in the last column.",
+        "values match this reading, docs/conventions.md#metrics); the tracking error μ_d − q is in",
+        "the last column.",
         "RMSE is the belief RMSE over the whole run.",
         "",
         "| fault | recovery | metric | joint | ours | paper | ours / paper | tracking e_ss or post-fault RMSE |",

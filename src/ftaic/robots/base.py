@@ -1,7 +1,8 @@
 """A robot interface generic in the number of joints n.
 
-Every method accepts arrays with any leading batch axes (the trial axis first, SPEC §0):
-``q`` and ``dq`` have shape ``(..., n)``; matrices come back as ``(..., n, n)``.
+Every method accepts arrays with any leading batch axes (the trial axis first,
+docs/conventions.md#vectors-and-batches): ``q`` and ``dq`` have shape ``(..., n)``; matrices
+come back as ``(..., n, n)``.
 """
 
 from __future__ import annotations

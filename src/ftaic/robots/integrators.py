@@ -1,4 +1,4 @@
-"""Plant integrators (SPEC §0).
+"""Plant integrators (docs/conventions.md#plant-integrators).
 
 Each takes the state (q_k, q̇_k) and the torque applied during step k and returns
 (q_{k+1}, q̇_{k+1}). All accept leading batch axes.

@@ -1,4 +1,5 @@
-"""The planar 2-DOF arm of the paper's simulation study (SPEC §1).
+"""The planar 2-DOF arm of the paper's simulation study
+(docs/conventions.md#the-planar-arm).
 
 Parameter table (source: the authors' Matlab ``RealrobotDynamics.m``, the companion code of
 Pezzato et al. 2020 and of this paper):
@@ -31,7 +32,8 @@ from ftaic.robots.base import Array, Robot
 
 @dataclass(frozen=True)
 class Planar2DOFParameters:
-    """Inertial, geometric and friction parameters of the planar arm (SPEC §1)."""
+    """Inertial, geometric and friction parameters of the planar arm
+    (docs/conventions.md#the-planar-arm)."""
 
     I1z: float = 1.0209
     I2z: float = 1.0218
@@ -54,7 +56,7 @@ PRESETS: dict[str, Planar2DOFParameters] = {
 
 @dataclass(frozen=True)
 class Planar2DOF(Robot):
-    """Closed-form M, C, D, G of the planar 2-DOF arm (SPEC §1)."""
+    """Closed-form M, C, D, G of the planar 2-DOF arm (docs/conventions.md#the-planar-arm)."""
 
     params: Planar2DOFParameters = field(default_factory=Planar2DOFParameters)
     n: int = 2
@@ -120,7 +122,8 @@ class Planar2DOF(Robot):
 
     def max_task_jacobian_gram_eigenvalue(self) -> float:
         # λ_max(JᵀJ) depends on q2 only; its maximum over q2 is at q2 = 0:
-        # (L1 + L2)² + L2² ≈ 5.25 for the default table (SPEC §5 quotes ≤ 5.3).
+        # (L1 + L2)² + L2² ≈ 5.25 for the default table
+        # (docs/conventions.md#stability-of-the-belief-step).
         q2 = np.linspace(-np.pi, np.pi, 721)
         q = np.stack([np.zeros_like(q2), q2], -1)
         jac = self.end_effector_jacobian(q)
