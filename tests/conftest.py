@@ -12,7 +12,8 @@ from ftaic.scenario import Scenario, load_scenario
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 
-#: trajectory.csv columns of SPEC §11 (2 joints, FDI off), and summary.json's required keys
+#: trajectory.csv columns of docs/conventions.md#output-files (2 joints, FDI off), and
+#: summary.json's required keys
 SPEC_COLUMNS = [
     "t",
     "q1",

@@ -1,4 +1,5 @@
-"""The distorted camera (SPEC §2): Brown radial barrel distortion and its exact Jacobian."""
+"""The distorted camera (docs/conventions.md#sensors): Brown radial barrel distortion and its exact
+Jacobian."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from ftaic.sensors.camera import DistortedCamera, barrel_distortion, barrel_dist
 
 from .conftest import central_difference
 
-DEFAULT_K = (-1.5e-3, 5e-6, 0.0)  # SPEC §2
+DEFAULT_K = (-1.5e-3, 5e-6, 0.0)  # docs/conventions.md#sensors
 FD_RTOL = 1e-5
 FD_ATOL_SCALE = 1e-7  # atol = FD_ATOL_SCALE * ||J||
 PROPERTY = settings(max_examples=200, deadline=None, derandomize=True, database=None)
@@ -131,7 +132,7 @@ def test_zero_coefficients_give_forward_kinematics():
     np.testing.assert_array_equal(camera.mean(q), ROBOT.end_effector_position(q))
     np.testing.assert_array_equal(mean, ROBOT.end_effector_position(q))
     np.testing.assert_array_equal(jac, ROBOT.end_effector_jacobian(q))
-    # and SPEC §1's forward kinematics written out
+    # and the forward kinematics of docs/conventions.md#the-planar-arm written out
     p = ROBOT.params
     x = p.L1 * np.cos(q[:, 0]) + p.L2 * np.cos(q[:, 0] + q[:, 1])
     z = p.L1 * np.sin(q[:, 0]) + p.L2 * np.sin(q[:, 0] + q[:, 1])

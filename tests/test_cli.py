@@ -1,4 +1,5 @@
-"""The command line (SPEC §11): exit codes, one-line errors, and the files of ``ftaic simulate``.
+"""The command line (docs/conventions.md#command-line-and-exit-codes): exit codes, one-line
+errors, and the files of ``ftaic simulate`` (docs/conventions.md#output-files).
 
 The command line runs in a subprocess (``python -m ftaic``) as a user runs it; the exit code 1
 of an internal error is checked in-process, where a bug can be planted.

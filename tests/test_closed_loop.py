@@ -72,7 +72,8 @@ def test_control_delay_applies_previous_command():
 def test_block_disturbance_holds_arm_still():
     s = shortened(load_scenario(SCENARIOS / "authors_matlab_aic_block.toml"), 5.5)
     r = simulate(s)
-    k0, k1 = 2000, 2000 + 2999  # SPEC §3: the authors' 3 s block is 2999 steps
+    # the authors' 3 s block is 2999 steps (docs/conventions.md#faults-and-disturbances)
+    k0, k1 = 2000, 2000 + 2999
     held = r.q[k0 + 1 : k1 + 1]
     np.testing.assert_array_equal(held, np.broadcast_to(r.q[k0 + 1], held.shape))
     np.testing.assert_array_equal(r.dq[k0 + 1 : k1 + 1], 0.0)

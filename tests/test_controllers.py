@@ -1,4 +1,5 @@
-"""One step of the u-AIC (paper §III, SPEC §5) and of the standard AIC (paper §II-A, SPEC §6).
+"""One step of the u-AIC (paper §III, docs/conventions.md#u-aic) and of the standard AIC
+(paper §II-A, docs/conventions.md#standard-aic).
 
 The expected values are written out by hand from the paper's equations (never by calling the
 library's own helpers): Eq. (12) prediction, Eq. (15) belief descent, Eq. (16) action, the action
@@ -219,7 +220,7 @@ def test_uaic_action_prior_blends_f_star_and_feed_forward(kind, kappa_u):
     f_star, _ = hand_pid(new.mu_x, state.iota, goal)
     if kind == "constant":
         u_ff = u_ff_const
-    else:  # G(μ_d) of SPEC §1
+    else:  # G(μ_d) of docs/conventions.md#the-planar-arm
         p = ROBOT.params
         c1, c12 = np.cos(goal[0]), np.cos(goal[0] + goal[1])
         u_ff = p.g * np.array(
@@ -571,7 +572,8 @@ def test_zero_precision_channel_has_no_influence(kind, sensor, channel):
 # 5. prediction = "dynamics"
 # --------------------------------------------------------------------------------------------
 def hand_euler(q, dq, u):
-    """One explicit Euler step of SPEC §1 (q̈ = M⁻¹(u − C q̇ − D q̇ − G), q with the old q̇)."""
+    """One explicit Euler step of the planar arm (docs/conventions.md#plant-integrators):
+    q̈ = M⁻¹(u − C q̇ − D q̇ − G), q with the old q̇."""
     ddq = np.linalg.solve(
         ROBOT.mass_matrix(q),
         u
@@ -608,9 +610,10 @@ def test_dynamics_needs_a_robot():
 
 
 def test_perfect_model_predicts_the_true_next_state_in_closed_loop():
-    """Noise-free readings, exact camera, Euler plant with u_{k−1} (SPEC §0): the dynamics
-    prediction is the true state at every step, so the innovation stays 0 through goal changes,
-    whereas the constant-velocity prediction's does not."""
+    """Noise-free readings, exact camera, Euler plant with u_{k−1}
+    (docs/conventions.md#control-timing): the dynamics prediction is the true state at every step,
+    so the innovation stays 0 through goal changes, whereas the constant-velocity prediction's
+    does not."""
     dyn = make_uaic(robot=ROBOT, prediction="dynamics", control_delay_steps=1)
     cv = make_uaic(control_delay_steps=1)
     prec = SensoryPrecision.uniform(N, M, 1.0, 1.0, 0.2)
@@ -676,7 +679,8 @@ def test_uaic_stability_number_authors_tuning():
     assert ctrl.stability_number(5.25, prec) == pytest.approx(1.45, rel=1e-12)
     no_cam = make_uaic(camera=None, kappa_mu=200.0)
     assert no_cam.stability_number(5.25, prec) == pytest.approx(0.2 * 2, rel=1e-12)
-    # the arm's own bound is (L1 + L2)² + L2² ≈ 5.25 (SPEC §5: ≤ 5.3)
+    # the arm's own bound is (L1 + L2)² + L2² ≈ 5.25
+    # (docs/conventions.md#stability-of-the-belief-step)
     p = ROBOT.params
     assert ROBOT.max_task_jacobian_gram_eigenvalue() == pytest.approx(
         (p.L1 + p.L2) ** 2 + p.L2**2, rel=1e-9

@@ -1,5 +1,6 @@
-"""Fault diagnosis (SPEC §8–9, paper §IV): distances, Chebyshev thresholds, moments, the
-residual test, isolation, recovery, calibration bookkeeping and observability.
+"""Fault diagnosis (docs/conventions.md#fault-detection and
+docs/conventions.md#isolation-and-recovery; paper §IV): distances, Chebyshev thresholds,
+moments, the residual test, isolation, recovery, calibration bookkeeping and observability.
 
 Everything here runs on synthetic data or on 0.2 s scenarios with the exact camera, so the
 whole module takes a few seconds.

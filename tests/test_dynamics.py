@@ -1,10 +1,11 @@
-"""Dynamics of the planar 2-DOF arm (SPEC §0, §1) checked against independent references.
+"""Dynamics of the planar 2-DOF arm (docs/conventions.md#the-planar-arm) checked against
+independent references.
 
 * An independent MuJoCo model of the same arm, generated from the parameter table, must give the
   same q̈, M(q), C(q, q̇) q̇ + G(q), D q̇, end-effector position and Jacobian.
 * Energy balance: without damping the change of energy equals the work of the applied torque
   (checks C against M, and G against the potential).
-* Linear algebra, batching, and the integrators of SPEC §0.
+* Linear algebra, batching, and the integrators of docs/conventions.md#plant-integrators.
 """
 
 from __future__ import annotations
@@ -37,7 +38,8 @@ def mujoco_xml(p: Planar2DOFParameters) -> str:
     """MJCF of the arm: hinges about −y, so a positive q turns the link from +x towards +z.
 
     A rotation by θ about +y maps x to (cos θ, 0, −sin θ); about −y it maps x to
-    (cos θ, 0, sin θ), which is the convention of SPEC §1 (angles from the horizontal, z up).
+    (cos θ, 0, sin θ), which is the convention of docs/conventions.md#units-and-angles
+    (angles from the horizontal, z up).
     """
     return f"""
 <mujoco model="planar2dof_reference">
@@ -353,7 +355,7 @@ def test_inverse_dynamics_inverts_forward_dynamics():
 
 
 # ----------------------------------------------------------------------------------------------
-# 5. Integrators (SPEC §0)
+# 5. Integrators (docs/conventions.md#plant-integrators)
 # ----------------------------------------------------------------------------------------------
 
 
@@ -423,7 +425,7 @@ def test_rk4_converges_at_fourth_order(params):
 
 
 # ----------------------------------------------------------------------------------------------
-# 6. λ_max(JᵀJ) bound used for the step-stability check (SPEC §5)
+# 6. λ_max(JᵀJ) bound of the step-stability check (docs/conventions.md#stability-of-the-belief-step)
 # ----------------------------------------------------------------------------------------------
 
 

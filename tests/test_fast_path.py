@@ -1,4 +1,5 @@
-"""The compiled fast path (:mod:`ftaic.fast`) against the NumPy reference (SPEC §13, STYLE 11).
+"""The compiled fast path (:mod:`ftaic.fast`) against the NumPy reference, the oracle of the
+compiled path (docs/conventions.md#one-step-of-the-closed-loop).
 
 Both paths run the same :class:`~ftaic.sim.build.RunSetup` with the same seeds; the reference
 :func:`~ftaic.sim.closed_loop.run_batch` is the oracle. Tolerances (explicit, per quantity):

@@ -1,4 +1,5 @@
-"""The GP camera model (SPEC §4): agreement with scikit-learn, Jacobian, accuracy and cache."""
+"""The GP camera model (docs/conventions.md#gp-camera-model): agreement with scikit-learn,
+Jacobian, accuracy and cache."""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
 """The Pinocchio backend (issue #6): Pinocchio's own identities on the Panda, and the planar
-arm's closed form against the backend on a URDF of the same arm written from SPEC §1."""
+arm's closed form against the backend on a URDF of the same arm written from
+docs/conventions.md#the-planar-arm."""
 
 from __future__ import annotations
 
@@ -98,7 +99,8 @@ PLANAR_URDF = """<?xml version="1.0"?>
 
 @pytest.mark.parametrize("preset", ["planar2dof", "heavy"])
 def test_planar_closed_form_equals_pinocchio_on_its_urdf(preset, tmp_path):
-    """SPEC §1's arm in the x–y plane (the paper's z is y here), gravity along −y."""
+    """The arm of docs/conventions.md#the-planar-arm in the x–y plane (the paper's z is y
+    here), gravity along −y."""
     closed = Planar2DOF.from_preset(preset)
     p = closed.params
     urdf = tmp_path / "planar.urdf"

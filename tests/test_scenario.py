@@ -1,6 +1,6 @@
-"""Scenario files (SPEC §10): the shipped scenarios load, round-trip through TOML, and every
-malformed file is one line naming the file, the field path, the value received and the fix
-(exit code 2 from the command line, no traceback)."""
+"""Scenario files (docs/conventions.md#scenario-files): the shipped scenarios load, round-trip
+through TOML, and every malformed file is one line naming the file, the field path, the value
+received and the fix (exit code 2 from the command line, no traceback)."""
 
 from __future__ import annotations
 
@@ -391,7 +391,7 @@ def test_a_dict_that_is_not_a_table():
         scenario_from_dict([1])  # type: ignore[arg-type]
 
 
-# -- stability of the belief gradient step (SPEC §5) ---------------------------------------
+# -- stability of the belief gradient step (docs/conventions.md#stability-of-the-belief-step) --
 
 
 def _kappa(kappa_mu: float) -> Scenario:

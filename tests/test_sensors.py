@@ -1,4 +1,5 @@
-"""The sensor suite (SPEC §2–3): noise, faults, camera frame rate and seeding."""
+"""The sensor suite (docs/conventions.md#sensors and docs/conventions.md#faults-and-disturbances):
+noise, faults, camera frame rate and seeding."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from ftaic.sensors.noise import BLOCK_ROWS
 ROBOT = Planar2DOF()
 CAMERA = DistortedCamera(ROBOT)
 DT = 1e-3
-SIGMA_Q, SIGMA_DQ, SIGMA_V = 1e-3, 1e-3, 0.01  # SPEC §2
+SIGMA_Q, SIGMA_DQ, SIGMA_V = 1e-3, 1e-3, 0.01  # docs/conventions.md#sensors
 SEEDS = (11, 12, 13)
 STEPS = 400
 K_START, K_END = 120, 300
