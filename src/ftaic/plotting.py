@@ -1,16 +1,17 @@
-"""Figures readable in print: labelled axes with units, legends, events marked."""
+"""Figures readable in print: labelled axes with units, legends, events marked.
+
+Figures are drawn on :class:`matplotlib.figure.Figure` objects and saved directly, without
+pyplot, so importing ftaic never changes the matplotlib backend of the caller.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ftaic.sim.result import SimulationResult  # noqa: E402
+from ftaic.sim.result import SimulationResult
 
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink")
 
@@ -19,7 +20,8 @@ def plot_response(
     result: SimulationResult, path: Path, fault_times: list[float] | None = None
 ) -> None:
     """Joints with beliefs and goals, torques and F over time (``response.png``)."""
-    fig, axes = plt.subplots(3, 1, figsize=(8, 8.5), sharex=True, constrained_layout=True)
+    fig = Figure(figsize=(8, 8.5), layout="constrained")
+    axes = fig.subplots(3, 1, sharex=True)
     t = result.t
     ax = axes[0]
     many = result.n > 3  # one legend entry per joint, the line styles said once
@@ -61,4 +63,3 @@ def plot_response(
     for a in axes:
         a.grid(alpha=0.3)
     fig.savefig(path, dpi=150)
-    plt.close(fig)

@@ -15,6 +15,8 @@ Every figure has a small pure function behind it that turns the table into the n
 :func:`write_all` writes all four. Rows whose ``status`` is not ``"ok"`` are ignored
 everywhere; an empty selection gives a figure that says "no data". Variants keep the order of
 their first appearance in the table; ``labels`` maps a variant name to its display label.
+Figures are :class:`matplotlib.figure.Figure` objects saved without pyplot, so the caller's
+matplotlib backend is left alone.
 """
 
 from __future__ import annotations
@@ -25,17 +27,13 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
+import pandas as pd
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.patches import Patch
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from matplotlib.axes import Axes  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.patches import Patch  # noqa: E402
-
-from ftaic.campaign.stats import roc_points, wilson_interval  # noqa: E402
+from ftaic.campaign.stats import roc_points, wilson_interval
 
 COLORS = (
     "tab:blue",
@@ -313,7 +311,6 @@ def _save(fig: Figure, out_dir: Path | str, name: str) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     path = out / name
     fig.savefig(path, dpi=DPI)
-    plt.close(fig)
     return path
 
 
@@ -351,7 +348,8 @@ def false_alarm_vs_alpha(
     drawn on a log axis: per step it is left out, per run its 95 % upper bound is drawn as ▼.
     """
     table = fa_vs_alpha_table(df)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), constrained_layout=True)
+    fig = Figure(figsize=(11, 4.5), layout="constrained")
+    axes = fig.subplots(1, 2)
     ax_step, ax_run = axes
     if table.empty:
         for ax in axes:
@@ -424,10 +422,10 @@ def delay_distributions(
     points. A zero delay (alarm at the onset step) is drawn at the axis floor, half the smallest
     positive delay."""
     table = delay_table(df)
-    fig, ax = plt.subplots(
-        figsize=(max(7.0, 1.6 * max(1, table["fault_kind"].nunique())), 4.5),
-        constrained_layout=True,
+    fig = Figure(
+        figsize=(max(7.0, 1.6 * max(1, table["fault_kind"].nunique())), 4.5), layout="constrained"
     )
+    ax = fig.subplots()
     if table.empty:
         _no_data(ax, "no detected fault trials")
         ax.set_title("Detection delay")
@@ -484,7 +482,8 @@ def detection_vs_false_alarm(
     one curve per variant, the operating point c = 1 as a dot
     (``detection_vs_false_alarm.png``); see :func:`roc_table`."""
     table = roc_table(df)
-    fig, ax = plt.subplots(figsize=(6.5, 5.5), constrained_layout=True)
+    fig = Figure(figsize=(6.5, 5.5), layout="constrained")
+    ax = fig.subplots()
     if table.empty:
         _no_data(ax, "no statistic/threshold ratios")
         ax.set_title("Detection vs false alarm")
@@ -519,19 +518,15 @@ def isolation_confusion(
     table = confusion_table(df)
     variants = list(pd.unique(table.index.get_level_values("variant"))) if len(table) else []
     if not variants:
-        fig, ax = plt.subplots(figsize=(5, 4), constrained_layout=True)
+        fig = Figure(figsize=(5, 4), layout="constrained")
+        ax = fig.subplots()
         _no_data(ax, "no fault trials")
         ax.set_title("Isolation confusion")
         return _save(fig, out_dir, FILES["isolation_confusion"])
     ncols = min(3, len(variants))
     nrows = math.ceil(len(variants) / ncols)
-    fig, axes = plt.subplots(
-        nrows,
-        ncols,
-        figsize=(3.9 * ncols + 0.8, 3.4 * nrows),
-        squeeze=False,
-        constrained_layout=True,
-    )
+    fig = Figure(figsize=(3.9 * ncols + 0.8, 3.4 * nrows), layout="constrained")
+    axes = fig.subplots(nrows, ncols, squeeze=False)
     image = None
     for i, v in enumerate(variants):
         ax = axes[i // ncols][i % ncols]

@@ -1,15 +1,16 @@
-"""The reproduction's figures: labelled axes with units, legends, events marked."""
+"""The reproduction's figures: labelled axes with units, legends, events marked.
+
+Drawn on :class:`matplotlib.figure.Figure` objects without pyplot: the caller's matplotlib
+backend is left alone.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
+from matplotlib.figure import Figure
 
 TEST_LABELS = {
     "controller": "controlling u-AIC (all sensors)",
@@ -31,7 +32,8 @@ def fig_normalised_statistic(case: dict[str, Any], path: Path, title: str) -> No
     """d²/(n_r/α) of each test around the fault: median and 10–90 % band over seeds, and the
     first seed's trace; an alarm is above the threshold line."""
     t = np.asarray(case["window_t"])
-    fig, ax = plt.subplots(figsize=(8, 4.5), constrained_layout=True)
+    fig = Figure(figsize=(8, 4.5), layout="constrained")
+    ax = fig.subplots()
     for z, test in enumerate(("visual", "proprioceptive", "controller")):
         key = f"norm_{test}"
         if key not in case:
@@ -63,12 +65,12 @@ def fig_normalised_statistic(case: dict[str, Any], path: Path, title: str) -> No
     ax.legend(fontsize=7.5, loc="upper left", framealpha=0.9)
     ax.grid(alpha=0.3, which="both")
     fig.savefig(path, dpi=150)
-    plt.close(fig)
 
 
 def fig_response(with_rec: dict[str, Any], without: dict[str, Any], path: Path, title: str) -> None:
     """Joint response with and without recovery (one seed), goals dotted."""
-    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True, constrained_layout=True)
+    fig = Figure(figsize=(8, 6), layout="constrained")
+    axes = fig.subplots(2, 1, sharex=True)
     for j, ax in enumerate(axes):
         for case, style, label in (
             (with_rec, "-", "with recovery"),
@@ -93,7 +95,6 @@ def fig_response(with_rec: dict[str, Any], without: dict[str, Any], path: Path, 
     axes[-1].set_xlabel("time (s)")
     axes[0].set_title(title)
     fig.savefig(path, dpi=150)
-    plt.close(fig)
 
 
 def fig_spe_goal_changes(variants: list[dict[str, Any]], psi_v: float, path: Path) -> None:
@@ -104,13 +105,8 @@ def fig_spe_goal_changes(variants: list[dict[str, Any]], psi_v: float, path: Pat
         "uaic": "u-AIC, constant-velocity prediction (paper)",
         "uaic_dynamics": "u-AIC, dynamics prediction (ours)",
     }
-    fig, axes = plt.subplots(
-        len(variants) + 1,
-        1,
-        figsize=(8, 2.6 * (len(variants) + 1)),
-        sharex=True,
-        constrained_layout=True,
-    )
+    fig = Figure(figsize=(8, 2.6 * (len(variants) + 1)), layout="constrained")
+    axes = fig.subplots(len(variants) + 1, 1, sharex=True)
     for ax, v in zip(axes, variants, strict=False):
         spe = np.asarray(v["spe"])
         for c in range(spe.shape[1]):
@@ -143,4 +139,3 @@ def fig_spe_goal_changes(variants: list[dict[str, Any]], psi_v: float, path: Pat
         a.legend(fontsize=7, ncol=3, loc="upper right")
     axes[-1].set_xlabel("time (s); dotted: goal changes")
     fig.savefig(path, dpi=150)
-    plt.close(fig)
