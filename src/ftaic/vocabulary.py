@@ -26,10 +26,38 @@ MomentKind = Literal["time_varying", "static"]
 CameraModelName = Literal["gp", "gp_table", "exact", "none"]
 ActionPriorKind = Literal["none", "constant", "gravity"]
 
+# Options of the scenario and campaign files only (no code in the compiled path). Where an
+# option is a subset of a vocabulary above, the file's absence of the key stands for the rest
+# (e.g. no [controller.action_prior] table is the "none" of ActionPriorKind).
+RobotModelName = Literal["planar2dof", "heavy", "panda"]
+#: controller.type (the "ukf" of EstimatorName is a campaign variant's kind)
+ControllerType = Literal["uaic", "aic"]
+#: sensors.camera.model: the controller's observation model ("gp_table" is gp_evaluation)
+CameraModelOption = Literal["gp", "exact"]
+GPDesign = Literal["sobol", "uniform"]
+GPEvaluation = Literal["exact", "table"]
+IntegralClamp = Literal["symmetric", "upper"]
+#: controller.action_prior.kind (ActionPriorKind without "none")
+ActionPriorOption = Literal["constant", "gravity"]
+RunLevel = Literal["none", "max"]
+DisturbanceKind = Literal["block"]
+#: a campaign variant's kind, the onset and channels of its faults, its static thresholds
+VariantKind = Literal["scenario", "ukf"]
+FaultOnset = Literal["moving_or_rest"]
+FaultChannels = Literal["one_or_all", "one", "all"]
+StaticThresholdSource = Literal["scenario", "healthy_max"]
+
 #: the sensors, in the order of the stacked reading [y_q, y_q̇, y_v]
 SENSORS: tuple[SensorName, ...] = get_args(SensorName)
 #: fault kinds of ``[[faults]]`` (docs/conventions.md, "Faults")
 FAULT_KINDS: tuple[FaultKind, ...] = get_args(FaultKind)
+#: the scenario key of each fault kind's parameter ([[faults]]); freeze and dropout have none
+FAULT_PARAMETER: dict[str, str] = {
+    "bias": "value",
+    "drift": "rate",
+    "gain": "value",
+    "noise": "sigma",
+}
 #: the residual tests: the controlling estimator's, F_p's (Eq. 25) and F_v's (Eq. 26)
 TESTS: tuple[TestName, ...] = get_args(TestName)
 #: the controlling estimators the closed loop runs

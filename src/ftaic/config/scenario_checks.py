@@ -1,0 +1,270 @@
+"""The scenario's checks that need more than one field: lengths against the robot's joints and
+camera coordinates, times against the run, a fault's parameter against its kind.
+
+Each check raises the one-line ``ConfigError`` of the first problem; the order of the checks
+is the order of the file's sections, so that the first problem reported is the first one met.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NoReturn
+
+from ftaic.config.messages import _show
+from ftaic.config.scenario_schema import Scenario
+from ftaic.errors import ConfigError
+from ftaic.robots import ROBOT_DIMS
+from ftaic.vocabulary import FAULT_PARAMETER
+
+
+def _fail(source: str, field: str, value: Any, expected: str) -> NoReturn:
+    raise ConfigError(f"{source}: {field}: got {_show(value)}; {expected}")
+
+
+def _missing(source: str, field: str, expected: str) -> NoReturn:
+    raise ConfigError(f"{source}: {field}: required key is missing; {expected}")
+
+
+def _length_ok(value: Any, allowed: tuple[int, ...]) -> bool:
+    return not isinstance(value, list) or len(value) in allowed
+
+
+def check_consistency(s: Scenario, source: str) -> None:
+    """Checks that need more than one field: lengths against n, times against the run."""
+    n, m = ROBOT_DIMS[s.robot.model]
+    _check_run(s, source, n)
+    _check_precisions(s, source, n, m)
+    _check_pid(s, source, n)
+    _check_action(s, source, n)
+    _check_camera(s, source, n)
+    _check_targets(s, source, n)
+    _check_faults(s, source, {"encoder": n, "velocity": n, "camera": m})
+    _check_disturbances(s, source)
+
+
+def _check_run(s: Scenario, source: str, n: int) -> None:
+    """At least one step and one target; the initial state has a value per joint."""
+    sim = s.simulation
+    if s.n_steps < 1:
+        _fail(
+            source,
+            "simulation.duration",
+            sim.duration,
+            f"expected at least one step of dt = {sim.dt} s (duration >= dt)",
+        )
+    if not s.targets:
+        _missing(source, "targets", "add a [[targets]] table with t = 0.0 and q = [<q1>, <q2>]")
+    for name in ("q0", "dq0"):
+        value = getattr(s.robot, name)
+        if len(value) != n:
+            unit = "angles (rad)" if name == "q0" else "velocities (rad/s)"
+            _fail(source, f"robot.{name}", value, f"expected a list of {n} joint {unit}")
+        if not all(math.isfinite(x) for x in value):
+            _fail(source, f"robot.{name}", value, "expected finite numbers")
+
+
+def _check_precisions(s: Scenario, source: str, n: int, m: int) -> None:
+    """One precision, or one per channel (the prior: per state of the controller)."""
+    prec = s.controller.precision
+    for name, allowed in (
+        ("encoder", (n,)),
+        ("velocity", (n,)),
+        ("camera", (m,)),
+        ("action", (n,)),
+    ):
+        if not _length_ok(getattr(prec, name), allowed):
+            per = "image coordinate" if name == "camera" else "joint"
+            _fail(
+                source,
+                f"controller.precision.{name}",
+                getattr(prec, name),
+                f"expected a number >= 0 or a list of {allowed[0]} numbers >= 0 (one per {per})",
+            )
+    uaic = s.controller.type == "uaic"
+    prior_len = (2 * n,) if uaic else (n,)
+    if not _length_ok(prec.prior, prior_len):
+        _fail(
+            source,
+            "controller.precision.prior",
+            prec.prior,
+            f"expected a number >= 0 or a list of {prior_len[0]} numbers >= 0 for the "
+            f"{s.controller.type} ({'q then dq' if uaic else 'one per joint'})",
+        )
+
+
+def _check_pid(s: Scenario, source: str, n: int) -> None:
+    """Gains: a number, n numbers or an n×n matrix; integral limits: n numbers >= 0."""
+    pid = s.controller.pid
+    for name in ("kp", "kd", "ki"):
+        value = getattr(pid, name)
+        ok = not isinstance(value, list) or (
+            len(value) == n
+            and (
+                all(not isinstance(v, list) for v in value)
+                or all(isinstance(v, list) and len(v) == n for v in value)
+            )
+        )
+        if not ok:
+            _fail(
+                source,
+                f"controller.pid.{name}",
+                value,
+                f"expected a number, a list of {n} numbers or a {n}x{n} matrix",
+            )
+    if not _length_ok(pid.i_max, (n,)):
+        _fail(
+            source,
+            "controller.pid.i_max",
+            pid.i_max,
+            f"expected a number >= 0 or a list of {n} numbers >= 0 (integral limits, rad·s)",
+        )
+    i_max = pid.i_max if isinstance(pid.i_max, list) else [pid.i_max]
+    if any(x < 0 for x in i_max):
+        _fail(source, "controller.pid.i_max", pid.i_max, "expected limits >= 0")
+
+
+def _check_action(s: Scenario, source: str, n: int) -> None:
+    """The action prior's torques and precision; the AIC has no state prediction."""
+    ap = s.controller.action_prior
+    if ap is not None:
+        if ap.kind == "constant" and ap.u is None:
+            _missing(
+                source,
+                "controller.action_prior.u",
+                f"kind = 'constant' needs u = [<u1>, <u2>] ({n} torques, N·m)",
+            )
+        if ap.u is not None and len(ap.u) != n:
+            _fail(
+                source, "controller.action_prior.u", ap.u, f"expected a list of {n} torques (N·m)"
+            )
+        if not _length_ok(ap.precision, (n,)):
+            _fail(
+                source,
+                "controller.action_prior.precision",
+                ap.precision,
+                f"expected a number or a list of {n} numbers",
+            )
+    if s.controller.type == "aic" and s.controller.prediction != "constant_velocity":
+        _fail(
+            source,
+            "controller.prediction",
+            s.controller.prediction,
+            "the AIC has no state prediction; remove the key or use type = 'uaic'",
+        )
+
+
+def _check_camera(s: Scenario, source: str, n: int) -> None:
+    """The GP's training box(es), and a frame rate of at most one frame per step."""
+    cam, dt = s.sensors.camera, s.simulation.dt
+    if cam.gp_box[0] >= cam.gp_box[1]:
+        _fail(source, "sensors.camera.gp_box", cam.gp_box, "expected [low, high] with low < high")
+    if cam.gp_box_joints is not None:
+        boxes = cam.gp_box_joints
+        if len(boxes) != n or any(lo >= hi for lo, hi in boxes):
+            _fail(
+                source,
+                "sensors.camera.gp_box_joints",
+                boxes,
+                f"expected {n} boxes [low, high] (rad), one per joint, each with low < high",
+            )
+    if cam.rate_hz is not None:
+        period = 1.0 / (cam.rate_hz * dt)
+        if period < 1 - 1e-9:
+            _fail(
+                source,
+                "sensors.camera.rate_hz",
+                cam.rate_hz,
+                f"expected at most 1/dt = {1 / dt:g} Hz",
+            )
+
+
+def _check_targets(s: Scenario, source: str, n: int) -> None:
+    """Goals of n finite angles, in increasing time within the run, the first at t = 0."""
+    duration = s.simulation.duration
+    last = -1.0
+    for i, tgt in enumerate(s.targets):
+        if len(tgt.q) != n:
+            _fail(source, f"targets[{i}].q", tgt.q, f"expected a list of {n} joint angles (rad)")
+        if not all(math.isfinite(x) for x in tgt.q):
+            _fail(source, f"targets[{i}].q", tgt.q, "expected finite joint angles (rad)")
+        if tgt.t >= duration:
+            _fail(
+                source,
+                f"targets[{i}].t",
+                tgt.t,
+                f"expected a time before the end of the run ({duration} s)",
+            )
+        if tgt.t <= last and i > 0:
+            _fail(
+                source,
+                f"targets[{i}].t",
+                tgt.t,
+                f"expected targets in increasing time order (after targets[{i - 1}].t = {last})",
+            )
+        last = tgt.t
+    if s.step_of(s.targets[0].t) != 0:
+        _fail(
+            source,
+            "targets[0].t",
+            s.targets[0].t,
+            "expected the first target at t = 0.0 (the goal in force from the start)",
+        )
+
+
+def _check_faults(s: Scenario, source: str, dims: dict[str, int]) -> None:
+    """Times within the run, channels of the sensor, the kind's parameter, a camera to hit."""
+    duration = s.simulation.duration
+    what = {"value": "a number", "rate": "a rate per s", "sigma": "a std. dev. >= 0"}
+    for i, f in enumerate(s.faults):
+        if f.t_start >= duration:
+            _fail(
+                source,
+                f"faults[{i}].t_start",
+                f.t_start,
+                f"expected a time within the run (< {duration} s)",
+            )
+        if f.t_end is not None and not (f.t_start < f.t_end <= duration):
+            _fail(
+                source,
+                f"faults[{i}].t_end",
+                f.t_end,
+                f"expected t_start ({f.t_start} s) < t_end <= duration ({duration} s); "
+                "omit t_end for a fault until the end of the run",
+            )
+        if f.channels is not None:
+            bad = [c for c in f.channels if c >= dims[f.sensor]]
+            if bad or not f.channels:
+                _fail(
+                    source,
+                    f"faults[{i}].channels",
+                    f.channels,
+                    f"expected indices 0..{dims[f.sensor] - 1} of the {f.sensor}",
+                )
+        need = FAULT_PARAMETER.get(f.kind)
+        if need is not None and getattr(f, need) is None:
+            _missing(
+                source,
+                f"faults[{i}].{need}",
+                f"a '{f.kind}' fault needs it: add {need} = <{what[need]}>",
+            )
+        if f.sensor == "camera" and not s.sensors.camera.enabled:
+            _fail(
+                source,
+                f"faults[{i}].sensor",
+                f.sensor,
+                "the camera is disabled (sensors.camera.enabled = false); "
+                "set it to true or remove this fault",
+            )
+
+
+def _check_disturbances(s: Scenario, source: str) -> None:
+    """Disturbances start within the run."""
+    duration = s.simulation.duration
+    for i, d in enumerate(s.disturbances):
+        if d.t_start >= duration:
+            _fail(
+                source,
+                f"disturbances[{i}].t_start",
+                d.t_start,
+                f"expected a time within the run (< {duration} s)",
+            )

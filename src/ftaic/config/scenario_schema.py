@@ -1,0 +1,472 @@
+"""The scenario file's schema (SPEC §10): one pydantic model per section, every field described.
+
+Field names are a contract: fields may be added, never renamed. Units: angles rad, positions m,
+times s, torques N·m. The checks that need more than one field (lengths against the robot's
+joints, times against the run) are in :mod:`ftaic.config.scenario_checks`; the error messages'
+tables in :mod:`ftaic.config.messages`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from ftaic.config.merge import deep_merge
+from ftaic.config.messages import SCENARIO_HINTS, SCENARIO_REQUIRED, ErrorRules
+from ftaic.config.toml_io import model_to_toml
+from ftaic.vocabulary import (
+    TESTS,
+    ActionPriorOption,
+    BeliefStart,
+    CameraModelOption,
+    ControllerType,
+    DetectionMethod,
+    DisturbanceKind,
+    FaultKind,
+    GPDesign,
+    GPEvaluation,
+    IntegralClamp,
+    IntegratorName,
+    MomentKind,
+    PredictionName,
+    RecoveryName,
+    RobotModelName,
+    RunLevel,
+    SensorName,
+    TestName,
+    ThresholdForm,
+)
+
+#: finite (a duration, step or time of inf or nan is always a mistake)
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Vector = list[float]
+ScalarOrVector = float | list[float]
+Matrix = list[list[float]]
+_Pair = Field(min_length=2, max_length=2)
+
+#: every test, the default of ``fdi.tests``
+_ALL_TESTS: tuple[TestName, ...] = TESTS
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+class Simulation(_Section):
+    """``[simulation]``: the run's length, time step, seed and plant integration (SPEC §0)."""
+
+    duration: PositiveFloat = Field(default=20.0, description="length of the run (s)")
+    dt: PositiveFloat = Field(default=0.001, description="time step of plant and controller (s)")
+    seed: Annotated[int, Field(ge=0)] = Field(
+        default=1, description="seed of the run's random draws (same seed, same results)"
+    )
+    integrator: IntegratorName = Field(
+        default="euler",
+        description="plant integration: euler (the authors'; q from the old velocity), "
+        "semi_implicit (q from the new velocity) or rk4",
+    )
+    control_delay_steps: Annotated[int, Field(ge=0, le=100)] = Field(
+        default=1,
+        description="steps between computing a torque and applying it: 1 (the authors') "
+        "applies u_(k-1) during step k, 0 applies u_k within step k",
+    )
+
+
+class RobotSection(_Section):
+    """``[robot]``: the arm and its initial state."""
+
+    model: RobotModelName = Field(
+        default="planar2dof",
+        description="preset arm: planar2dof (SPEC §1), heavy (its 5 kg link set) or panda "
+        "(7 joints; needs the panda extra)",
+    )
+    gravity_compensation: bool = Field(
+        default=False, description="the torque interface adds G(q) to the command (as the Panda's)"
+    )
+    q0: Vector = Field(
+        default_factory=lambda: [-math.pi / 2, 0.0],
+        description="initial joint angles, one per joint (rad, from the horizontal)",
+    )
+    dq0: Vector = Field(
+        default_factory=lambda: [0.0, 0.0], description="initial joint velocities (rad/s)"
+    )
+
+
+class Encoder(_Section):
+    """``[sensors.encoder]``: the joint encoders, y_q = q + noise."""
+
+    sigma: NonNegFloat = Field(
+        default=1e-3, description="standard deviation of the encoder noise (rad); 0: noise-free"
+    )
+
+
+class Velocity(_Section):
+    """``[sensors.velocity]``: the joint velocity sensors, y_q̇ = q̇ + noise."""
+
+    sigma: NonNegFloat = Field(
+        default=1e-3, description="standard deviation of the velocity noise (rad/s); 0: noise-free"
+    )
+
+
+class Camera(_Section):
+    """``[sensors.camera]``: the camera seeing the end effector, and the controller's model of
+    it (a GP fitted to camera readings, SPEC §4, or the exact map)."""
+
+    enabled: bool = Field(default=True, description="read the camera (false: no camera)")
+    sigma: NonNegFloat = Field(
+        default=0.01, description="standard deviation of the camera noise (m); 0: noise-free"
+    )
+    distortion: Annotated[Vector, Field(min_length=3, max_length=3)] = Field(
+        default_factory=lambda: [-1.5e-3, 5e-6, 0.0],
+        description="radial distortion [K1, K2, K3]: p_d = p (1 + K1 r² + K2 r⁴ + K3 r⁶), r in m",
+    )
+    rate_hz: PositiveFloat | None = Field(
+        default=None,
+        description="frame rate (Hz), the reading missing between frames; omitted: a frame "
+        "every step",
+    )
+    model: CameraModelOption = Field(
+        default="gp",
+        description="observation model of the controller: the fitted GP (paper) or the exact "
+        "camera map",
+    )
+    gp_points: Annotated[int, Field(ge=10, le=5000)] = Field(
+        default=512, description="number N of the GP's training configurations"
+    )
+    gp_design: GPDesign = Field(
+        default="sobol",
+        description="how the training configurations fill the box: a scrambled Sobol sequence "
+        "or uniform draws",
+    )
+    gp_seed: Annotated[int, Field(ge=0)] = Field(
+        default=12345, description="seed of the GP's training configurations and readings"
+    )
+    gp_box: Annotated[Vector, _Pair] = Field(
+        default_factory=lambda: [-math.pi / 2 - 0.3, math.pi / 2 + 0.3],
+        description="[low, high] of every joint in the GP's training box (rad)",
+    )
+    gp_box_joints: list[Annotated[Vector, _Pair]] | None = Field(
+        default=None,
+        description="one [low, high] per joint (rad), overriding gp_box: the task's workspace "
+        "of an arm with many joints, where one box for all would waste the training points",
+    )
+    gp_restarts: Annotated[int, Field(ge=0, le=50)] = Field(
+        default=3, description="restarts of the marginal-likelihood fit of the GP's hyperparameters"
+    )
+    gp_sigma: NonNegFloat | None = Field(
+        default=None, description="noise of the GP's training readings (m); omitted: sigma"
+    )
+    gp_evaluation: GPEvaluation = Field(
+        default="exact",
+        description="how the fitted GP is evaluated: exact (Eq. 14, N kernel terms) or table "
+        "(bicubic interpolation on a grid over gp_box; two joints; error in docs)",
+    )
+    gp_table_points: Annotated[int, Field(ge=8, le=2048)] = Field(
+        default=128, description="grid points per joint of gp_evaluation = 'table' (a square grid)"
+    )
+
+
+class Sensors(_Section):
+    """``[sensors]``: the three sensors (SPEC §2)."""
+
+    encoder: Encoder = Field(default_factory=Encoder, description="the joint encoders (y_q)")
+    velocity: Velocity = Field(default_factory=Velocity, description="the velocity sensors (y_q̇)")
+    camera: Camera = Field(default_factory=Camera, description="the camera (y_v)")
+
+
+class Precision(_Section):
+    """``[controller.precision]``: the precisions of the free energy's terms, relative weights
+    (a number for every channel, or one per channel)."""
+
+    encoder: ScalarOrVector = Field(
+        default=1.0, description="P_yq of the encoder prediction errors: one, or one per joint"
+    )
+    velocity: ScalarOrVector = Field(
+        default=1.0, description="P_yq̇ of the velocity prediction errors: one, or one per joint"
+    )
+    camera: ScalarOrVector = Field(
+        default=1.0, description="P_yv of the camera prediction errors: one, or one per coordinate"
+    )
+    prior: ScalarOrVector = Field(
+        default=1.0,
+        description="P_x of the u-AIC (length 1 or 2n: q then q̇); P_μ and P_μ′ of the AIC "
+        "(length 1 or n)",
+    )
+    action: ScalarOrVector = Field(
+        default=1.0, description="P_u of the u-AIC's action prediction error: one, or one per joint"
+    )
+
+    @field_validator("encoder", "velocity", "camera", "prior", "action")
+    @classmethod
+    def _non_negative(cls, v: ScalarOrVector) -> ScalarOrVector:
+        values = v if isinstance(v, list) else [v]
+        if any(x < 0 or not math.isfinite(x) for x in values):
+            raise ValueError("precisions are relative weights: expected finite numbers >= 0")
+        return v
+
+
+class PID(_Section):
+    """``[controller.pid]``: f*, the u-AIC's goal steering, a PID on the beliefs (SPEC §5):
+    u = K_p (μ_d − μ_q) + K_d (q̇_d − μ_q̇) + K_i ι. Gains are a number, one per joint (a
+    diagonal) or an n×n matrix. The UKF baseline drives the same PID."""
+
+    kp: float | Vector | Matrix = Field(
+        default_factory=lambda: [600.0, 300.0], description="proportional gain K_p (N·m/rad)"
+    )
+    kd: float | Vector | Matrix = Field(
+        default_factory=lambda: [40.0, 20.0], description="derivative gain K_d (N·m·s/rad)"
+    )
+    ki: float | Vector | Matrix = Field(
+        default_factory=lambda: [1500.0, 800.0], description="integral gain K_i (N·m/(rad·s))"
+    )
+    i_max: float | Vector = Field(
+        default_factory=lambda: [0.2, 0.1],
+        description="limit ι_max of the integral ι of μ_d − μ_q (rad·s): a number or one per joint",
+    )
+    i_clamp: IntegralClamp = Field(
+        default="symmetric",
+        description="symmetric clips ι to [−i_max, i_max]; upper only from above (the authors')",
+    )
+
+
+class ActionPriorSection(_Section):
+    """``[controller.action_prior]``: a feed-forward prior p(u) = N(u_ff, P_ff⁻¹) on the u-AIC's
+    action; without this table there is none."""
+
+    kind: ActionPriorOption = Field(
+        default="constant", description="u_ff: constant (the torques u) or gravity (G(μ_d))"
+    )
+    u: Vector | None = Field(
+        default=None, description="u_ff of kind = 'constant', one torque per joint (N·m)"
+    )
+    precision: ScalarOrVector = Field(
+        default=1.0, description="P_ff, relative to P_u: a weight, or one per joint"
+    )
+
+
+class Controller(_Section):
+    """``[controller]``: the active inference controller (SPEC §5, §6)."""
+
+    type: ControllerType = Field(
+        default="uaic",
+        description="uaic: the paper's unbiased AIC; aic: the standard AIC (Pezzato et al. 2020)",
+    )
+    kappa_mu: PositiveFloat = Field(
+        default=200.0,
+        description="learning rate κ_μ of the belief's gradient step (dt·κ_μ·λ_max(H) < 2)",
+    )
+    kappa_u: float | Literal["inf"] = Field(
+        default="inf",
+        description="learning rate κ_u of the u-AIC's action; \"inf\" (the authors'): μ_u = f*",
+    )
+    kappa_a: PositiveFloat = Field(
+        default=500.0, description="learning rate κ_a of the AIC's action"
+    )
+    prediction: PredictionName = Field(
+        default="constant_velocity",
+        description="the u-AIC's state prediction x̂: constant_velocity (Eq. 12, the paper) "
+        "or dynamics (the robot model with the applied torque)",
+    )
+    belief_start: BeliefStart = Field(
+        default="prediction",
+        description="each step's gradient descent starts at the prediction x̂ (then the "
+        "residual is the innovation) or at the previous belief (the authors' C++)",
+    )
+    belief_steps: Annotated[int, Field(ge=1, le=1000)] = Field(
+        default=1, description="gradient steps on the free energy per sample"
+    )
+    precision: Precision = Field(
+        default_factory=Precision, description="precisions of the free energy's terms"
+    )
+    pid: PID = Field(default_factory=PID, description="the goal-steering PID f* of the u-AIC")
+    action_prior: ActionPriorSection | None = Field(
+        default=None, description="a feed-forward prior on the action (u-AIC); omitted: none"
+    )
+
+    @field_validator("kappa_u")
+    @classmethod
+    def _kappa_u_positive(cls, v: float | str) -> float | str:
+        if not isinstance(v, str) and not v > 0:
+            raise ValueError('expected a number > 0 or "inf"')
+        return v
+
+
+class Target(_Section):
+    """``[[targets]]``: one goal of the schedule, held from its time to the next target's."""
+
+    t: NonNegFloat = Field(description="time from which the goal holds (s)")
+    q: Vector = Field(description="the goal μ_d, one joint angle per joint (rad)")
+
+
+class FaultSection(_Section):
+    """``[[faults]]``: one sensor fault between the true measurement and the controller
+    (SPEC §3); several may overlap."""
+
+    sensor: SensorName = Field(description="the faulty sensor")
+    kind: FaultKind = Field(
+        description="freeze (holds its value), bias (+ value), drift (+ rate·(t − t_start)), "
+        "gain (× value), noise (+ noise of std. dev. sigma), dropout (no reading)"
+    )
+    channels: list[Annotated[int, Field(ge=0)]] | None = Field(
+        default=None, description="0-based channels of the sensor that the fault hits; omitted: all"
+    )
+    t_start: NonNegFloat = Field(description="onset (s)")
+    t_end: NonNegFloat | None = Field(default=None, description="end (s); omitted: end of the run")
+    value: float | None = Field(
+        default=None, description="offset of a bias (rad, rad/s or m), factor of a gain"
+    )
+    rate: float | None = Field(default=None, description="slope of a drift (rad/s, rad/s² or m/s)")
+    sigma: NonNegFloat | None = Field(
+        default=None, description="std. dev. of a noise fault's extra noise (rad, rad/s or m)"
+    )
+
+
+class Disturbance(_Section):
+    """``[[disturbances]]``: a ``block`` (the authors' collision) holds the arm still, q̇ = 0,
+    during the steps with t_start ≤ t_k < t_start + duration."""
+
+    kind: DisturbanceKind = Field(description="block: the arm is held still")
+    t_start: NonNegFloat = Field(description="onset (s)")
+    duration: PositiveFloat = Field(description="duration (s)")
+
+
+class ProprioceptiveEstimator(_Section):
+    """F_p (Eq. 25): encoders + velocity sensors + prior, its own precisions (SPEC §9)."""
+
+    encoder: NonNegFloat = Field(default=0.02, description="F_p's encoder precision (a weight)")
+    velocity: NonNegFloat = Field(
+        default=1.0, description="F_p's velocity sensor precision (relative weight)"
+    )
+
+
+class VisualEstimator(_Section):
+    """F_v (Eq. 26): camera + prior, its own precision."""
+
+    camera: NonNegFloat = Field(default=0.5, description="F_v's camera precision (relative weight)")
+
+
+class StaticThresholds(_Section):
+    """ψ_s of the earlier work's static test on ε_sᵀ ε_s (method = "static_spe")."""
+
+    encoder: PositiveFloat = Field(default=1e9, description="ψ of the encoders' ε_qᵀ ε_q (rad²)")
+    velocity: PositiveFloat = Field(
+        default=1e9, description="ψ of the velocity sensors' ε_q̇ᵀ ε_q̇ (rad²/s²)"
+    )
+    camera: PositiveFloat = Field(default=1e9, description="ψ of the camera's ε_vᵀ ε_v (m²)")
+
+
+class FDI(_Section):
+    """``[fdi]``: fault detection, isolation and recovery (SPEC §8, §9)."""
+
+    enabled: bool = Field(default=False, description="run the detector, isolation and recovery")
+    alpha: Annotated[float, Field(gt=0, le=1)] = Field(
+        default=0.05, description="the per-step false-alarm bound α: alarm when d² > n_r/α"
+    )
+    moments: MomentKind = Field(
+        default="time_varying",
+        description="healthy residual moments per time step (the paper's) or static (pooled)",
+    )
+    threshold_form: ThresholdForm = Field(
+        default="squared",
+        description="squared: d² > n_r/α (Chebyshev); paper_literal: the unsquared d_M > n_r/α",
+    )
+    recovery: RecoveryName = Field(
+        default="channel",
+        description="on isolation, zero the precision of the channel, of the whole sensor (the "
+        "paper's P = 0), or none",
+    )
+    run_level: RunLevel = Field(
+        default="none",
+        description="run-level false-alarm control: max raises the threshold to the largest "
+        "normalised statistic of threshold_runs healthy runs (per-run rate ~ 1/(runs+1))",
+    )
+    method: DetectionMethod = Field(
+        default="chebyshev",
+        description="chebyshev (the paper's test) or static_spe (the earlier work's threshold "
+        "ψ_s on ε_sᵀ ε_s per sensor)",
+    )
+    tests: list[TestName] = Field(
+        default_factory=lambda: list(_ALL_TESTS),
+        description="the residual tests run: the controlling estimator's, F_p's, F_v's",
+    )
+    calibration_runs: Annotated[int, Field(ge=10, le=100000)] = Field(
+        default=200, description="healthy runs for the residual moments"
+    )
+    threshold_runs: Annotated[int, Field(ge=10, le=100000)] = Field(
+        default=200, description="further healthy runs for run_level = 'max'"
+    )
+    calibration: str | None = Field(
+        default=None, description="a file of `ftaic calibrate`; omitted: computed on demand, cached"
+    )
+    kappa_mu: PositiveFloat = Field(
+        default=200.0, description="learning rate κ_μ of the isolation estimators F_p and F_v"
+    )
+    prior: NonNegFloat = Field(default=1.0, description="prior precision of F_p and F_v (a weight)")
+    exclusion_steps: Annotated[int, Field(ge=1)] = Field(
+        default=10,
+        description="steps F_p and F_v must stay silent after the controller's alarm for the "
+        "camera to be isolated by exclusion",
+    )
+    refractory_steps: Annotated[int, Field(ge=0)] = Field(
+        default=200, description="steps after an isolation during which no other isolation is made"
+    )
+    dominance: Annotated[float, Field(ge=1)] = Field(
+        default=3.0,
+        description="a channel is named if its |z| is this many times every other's (else the "
+        "whole sensor)",
+    )
+    proprioceptive: ProprioceptiveEstimator = Field(
+        default_factory=ProprioceptiveEstimator, description="F_p, proprioceptive"
+    )
+    visual: VisualEstimator = Field(default_factory=VisualEstimator, description="F_v, visual")
+    static_thresholds: StaticThresholds = Field(
+        default_factory=StaticThresholds, description="ψ_s per sensor of method = 'static_spe'"
+    )
+
+
+class Scenario(_Section):
+    """A scenario file: everything one run needs (SPEC §10). Load it with
+    :func:`ftaic.scenario.load_scenario`."""
+
+    name: str = Field(default="scenario", description="name of the scenario (in outputs and plots)")
+    description: str = Field(default="", description="free text")
+    simulation: Simulation = Field(
+        default_factory=Simulation, description="length, time step, seed and integration"
+    )
+    robot: RobotSection = Field(default_factory=RobotSection, description="the arm")
+    sensors: Sensors = Field(default_factory=Sensors, description="the sensors")
+    controller: Controller = Field(default_factory=Controller, description="the controller")
+    targets: list[Target] = Field(
+        default_factory=list,
+        min_length=1,
+        description="the goal schedule: at least one, in increasing time, the first at t = 0",
+    )
+    faults: list[FaultSection] = Field(default_factory=list, description="the sensor faults")
+    disturbances: list[Disturbance] = Field(default_factory=list, description="the disturbances")
+    fdi: FDI = Field(default_factory=FDI, description="fault detection, isolation and recovery")
+
+    # -- convenience -------------------------------------------------------------------
+    @property
+    def n_steps(self) -> int:
+        return round(self.simulation.duration / self.simulation.dt)
+
+    def step_of(self, t: float) -> int:
+        """Event time → step index, once (SPEC §0)."""
+        return round(t / self.simulation.dt)
+
+    def to_toml(self) -> str:
+        return model_to_toml(self)
+
+    def updated(self, changes: dict[str, Any]) -> Scenario:
+        """A validated copy with nested changes, e.g. ``{"sensors": {"camera": {"sigma": 0}}}``."""
+        from ftaic.config.scenario_load import scenario_from_dict
+
+        data = deep_merge(self.model_dump(), changes)
+        return scenario_from_dict(data, source="<updated>")
+
+
+#: the scenario's error messages (ftaic.config.messages)
+SCENARIO_ERRORS = ErrorRules(root=Scenario, hints=SCENARIO_HINTS, required=SCENARIO_REQUIRED)
