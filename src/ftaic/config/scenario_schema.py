@@ -51,11 +51,17 @@ _Pair = Field(min_length=2, max_length=2)
 _ALL_TESTS: tuple[TestName, ...] = TESTS
 
 
-class _Section(BaseModel):
+class Section(BaseModel):
+    """A table of a file (scenario or campaign): unknown keys are errors, values are not
+    coerced (strict), and a loaded file is immutable."""
+
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
 
 
-class Simulation(_Section):
+_Section = Section
+
+
+class Simulation(Section):
     """``[simulation]``: the run's length, time step, seed and plant integration (SPEC §0)."""
 
     duration: PositiveFloat = Field(default=20.0, description="length of the run (s)")
@@ -75,7 +81,7 @@ class Simulation(_Section):
     )
 
 
-class RobotSection(_Section):
+class RobotSection(Section):
     """``[robot]``: the arm and its initial state."""
 
     model: RobotModelName = Field(
@@ -95,7 +101,7 @@ class RobotSection(_Section):
     )
 
 
-class Encoder(_Section):
+class Encoder(Section):
     """``[sensors.encoder]``: the joint encoders, y_q = q + noise."""
 
     sigma: NonNegFloat = Field(
@@ -103,7 +109,7 @@ class Encoder(_Section):
     )
 
 
-class Velocity(_Section):
+class Velocity(Section):
     """``[sensors.velocity]``: the joint velocity sensors, y_q̇ = q̇ + noise."""
 
     sigma: NonNegFloat = Field(
@@ -111,7 +117,7 @@ class Velocity(_Section):
     )
 
 
-class Camera(_Section):
+class Camera(Section):
     """``[sensors.camera]``: the camera seeing the end effector, and the controller's model of
     it (a GP fitted to camera readings, SPEC §4, or the exact map)."""
 
@@ -169,7 +175,7 @@ class Camera(_Section):
     )
 
 
-class Sensors(_Section):
+class Sensors(Section):
     """``[sensors]``: the three sensors (SPEC §2)."""
 
     encoder: Encoder = Field(default_factory=Encoder, description="the joint encoders (y_q)")
@@ -177,7 +183,7 @@ class Sensors(_Section):
     camera: Camera = Field(default_factory=Camera, description="the camera (y_v)")
 
 
-class Precision(_Section):
+class Precision(Section):
     """``[controller.precision]``: the precisions of the free energy's terms, relative weights
     (a number for every channel, or one per channel)."""
 
@@ -208,7 +214,7 @@ class Precision(_Section):
         return v
 
 
-class PID(_Section):
+class PID(Section):
     """``[controller.pid]``: f*, the u-AIC's goal steering, a PID on the beliefs (SPEC §5):
     u = K_p (μ_d − μ_q) + K_d (q̇_d − μ_q̇) + K_i ι. Gains are a number, one per joint (a
     diagonal) or an n×n matrix. The UKF baseline drives the same PID."""
@@ -232,7 +238,7 @@ class PID(_Section):
     )
 
 
-class ActionPriorSection(_Section):
+class ActionPriorSection(Section):
     """``[controller.action_prior]``: a feed-forward prior p(u) = N(u_ff, P_ff⁻¹) on the u-AIC's
     action; without this table there is none."""
 
@@ -247,7 +253,7 @@ class ActionPriorSection(_Section):
     )
 
 
-class Controller(_Section):
+class Controller(Section):
     """``[controller]``: the active inference controller (SPEC §5, §6)."""
 
     type: ControllerType = Field(
@@ -294,14 +300,14 @@ class Controller(_Section):
         return v
 
 
-class Target(_Section):
+class Target(Section):
     """``[[targets]]``: one goal of the schedule, held from its time to the next target's."""
 
     t: NonNegFloat = Field(description="time from which the goal holds (s)")
     q: Vector = Field(description="the goal μ_d, one joint angle per joint (rad)")
 
 
-class FaultSection(_Section):
+class FaultSection(Section):
     """``[[faults]]``: one sensor fault between the true measurement and the controller
     (SPEC §3); several may overlap."""
 
@@ -324,7 +330,7 @@ class FaultSection(_Section):
     )
 
 
-class Disturbance(_Section):
+class Disturbance(Section):
     """``[[disturbances]]``: a ``block`` (the authors' collision) holds the arm still, q̇ = 0,
     during the steps with t_start ≤ t_k < t_start + duration."""
 
@@ -333,7 +339,7 @@ class Disturbance(_Section):
     duration: PositiveFloat = Field(description="duration (s)")
 
 
-class ProprioceptiveEstimator(_Section):
+class ProprioceptiveEstimator(Section):
     """F_p (Eq. 25): encoders + velocity sensors + prior, its own precisions (SPEC §9)."""
 
     encoder: NonNegFloat = Field(default=0.02, description="F_p's encoder precision (a weight)")
@@ -342,13 +348,13 @@ class ProprioceptiveEstimator(_Section):
     )
 
 
-class VisualEstimator(_Section):
+class VisualEstimator(Section):
     """F_v (Eq. 26): camera + prior, its own precision."""
 
     camera: NonNegFloat = Field(default=0.5, description="F_v's camera precision (relative weight)")
 
 
-class StaticThresholds(_Section):
+class StaticThresholds(Section):
     """ψ_s of the earlier work's static test on ε_sᵀ ε_s (method = "static_spe")."""
 
     encoder: PositiveFloat = Field(default=1e9, description="ψ of the encoders' ε_qᵀ ε_q (rad²)")
@@ -358,7 +364,7 @@ class StaticThresholds(_Section):
     camera: PositiveFloat = Field(default=1e9, description="ψ of the camera's ε_vᵀ ε_v (m²)")
 
 
-class FDI(_Section):
+class FDI(Section):
     """``[fdi]``: fault detection, isolation and recovery (SPEC §8, §9)."""
 
     enabled: bool = Field(default=False, description="run the detector, isolation and recovery")
@@ -427,7 +433,7 @@ class FDI(_Section):
     )
 
 
-class Scenario(_Section):
+class Scenario(Section):
     """A scenario file: everything one run needs (SPEC §10). Load it with
     :func:`ftaic.scenario.load_scenario`."""
 
