@@ -342,7 +342,9 @@ class Disturbance(Section):
 class ProprioceptiveEstimator(Section):
     """F_p (Eq. 25): encoders + velocity sensors + prior, its own precisions (SPEC §9)."""
 
-    encoder: NonNegFloat = Field(default=0.02, description="F_p's encoder precision (a weight)")
+    encoder: NonNegFloat = Field(
+        default=0.02, description="F_p's encoder precision (relative weight)"
+    )
     velocity: NonNegFloat = Field(
         default=1.0, description="F_p's velocity sensor precision (relative weight)"
     )
@@ -410,7 +412,9 @@ class FDI(Section):
     kappa_mu: PositiveFloat = Field(
         default=200.0, description="learning rate κ_μ of the isolation estimators F_p and F_v"
     )
-    prior: NonNegFloat = Field(default=1.0, description="prior precision of F_p and F_v (a weight)")
+    prior: NonNegFloat = Field(
+        default=1.0, description="prior precision of F_p and F_v (relative weight)"
+    )
     exclusion_steps: Annotated[int, Field(ge=1)] = Field(
         default=10,
         description="steps F_p and F_v must stay silent after the controller's alarm for the "
