@@ -101,7 +101,7 @@ _is_union_tag = _messages._is_union_tag
 _path = _messages._path
 _key = _messages._key
 _lookup = _messages._lookup
-_show = _messages._show
+_show = _messages.show
 _strip_optional = _messages._strip_optional
 _expected = _messages._expected
 

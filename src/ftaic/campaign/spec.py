@@ -32,13 +32,13 @@ checks :mod:`ftaic.config.campaign_checks`. Sketch::
 from __future__ import annotations
 
 import copy
-import typing
 from pathlib import Path
 from typing import Any
 
 from pydantic import PrivateAttr, ValidationError
 
 from ftaic import scenario as _scenario
+from ftaic.config import campaign_checks as _checks
 from ftaic.config import campaign_schema as _schema
 from ftaic.config import messages as _messages
 from ftaic.config.campaign_checks import (
@@ -283,13 +283,10 @@ def _check_variants(c: Campaign, source: str) -> None:
         c._variant_scenarios[v.name] = scenario
 
 
-def _fail(source: str, field: str, value: Any, expected: str) -> typing.NoReturn:
-    raise ConfigError(f"{source}: {field}: got {_messages._show(value)}; {expected}")
-
-
 # Private names that were this module's own (or imported from ftaic.scenario) before the schema
 # moved to ftaic.config: not the public interface, kept for the scripts that import them.
 _Section = _schema.Section
+_fail = _checks._fail
 _ordered = _schema._ordered
 _NonNeg, _Pos, _Pair = _schema._NonNeg, _schema._Pos, _schema._Pair
 _TIME_RANGE = _messages._TIME_RANGE
@@ -304,4 +301,4 @@ _key = _messages._key
 _lookup = _messages._lookup
 _path = _messages._path
 _section_at = _scenario._section_at
-_show = _messages._show
+_show = _messages.show

@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import Any, NoReturn
 
 from ftaic.config.campaign_schema import CampaignFile, Variant
-from ftaic.config.messages import _show
+from ftaic.config.messages import show
 from ftaic.config.scenario_schema import Scenario
 from ftaic.errors import ConfigError
 
@@ -26,7 +26,7 @@ SAMPLER_KEYS: tuple[tuple[str, ...], ...] = (
 
 
 def _fail(source: str, field: str, value: Any, expected: str) -> NoReturn:
-    raise ConfigError(f"{source}: {field}: got {_show(value)}; {expected}")
+    raise ConfigError(f"{source}: {field}: got {show(value)}; {expected}")
 
 
 def check_campaign(c: CampaignFile, base: Scenario, run_duration: float, source: str) -> None:

@@ -6,7 +6,9 @@ people, an :class:`ErrorRules`: what a field accepts (used for type errors, beca
 union type pydantic only reports why its first member failed, e.g. "input should be a valid
 number" for a bad matrix, which does not say what to write) and what to write for a missing
 required key. Both are keyed by the field's path with list indices written ``[]``
-(``faults[].kind``).
+(``faults[].kind``). The tables of the scenario and campaign formats are at the end of this
+module; the schema modules bind them to their root models (``SCENARIO_ERRORS``,
+``CAMPAIGN_ERRORS``).
 """
 
 from __future__ import annotations
@@ -96,7 +98,7 @@ def _lookup(data: Any, loc: tuple) -> Any:
     return data
 
 
-def _show(value: Any, width: int = 70) -> str:
+def show(value: Any, width: int = 70) -> str:
     """The value received, as one short line."""
     text = repr(value)
     return text if len(text) <= width else text[: width - 3] + "..."
@@ -147,7 +149,7 @@ def _unknown_key(source: str, loc: tuple, data: dict, root: type[BaseModel]) -> 
     section = _section_at(loc[:-1], root)
     allowed = list(section.model_fields) if section is not None else []
     close = difflib.get_close_matches(key, allowed, n=1, cutoff=0.6)
-    got = f"got {key} = {_show(_lookup(data, loc), 50)}"
+    got = f"got {key} = {show(_lookup(data, loc), 50)}"
     if close:
         fix = f"did you mean {close[0]!r}? Fix the spelling or remove the key"
     else:
@@ -207,12 +209,12 @@ def format_validation_error(
         text = f"expected {rules.hints[key]}"
     else:
         text = f"expected {_expected(err)}"
-    return f"{source}: {where}: got {_show(value)}; {text}"
+    return f"{source}: {where}: got {show(value)}; {text}"
 
 
 def not_a_table(source: str, data: Any) -> str:
     """The line for a file (or dict) whose top level is not a table."""
-    return f"{source}: <top level>: got {_show(data)}; expected a table of keys"
+    return f"{source}: <top level>: got {show(data)}; expected a table of keys"
 
 
 # -- the scenario's tables ---------------------------------------------------------------
@@ -225,6 +227,7 @@ _M = 2
 _WEIGHTS = f"a number >= 0 or a list of {_N} numbers >= 0 (one per joint)"
 _GAIN = f"a number, a list of {_N} numbers or a {_N}x{_N} matrix"
 
+#: what a scenario field accepts (ErrorRules.hints)
 SCENARIO_HINTS: dict[str, str] = {
     "controller.pid.kp": _GAIN,
     "controller.pid.kd": _GAIN,
@@ -250,6 +253,7 @@ SCENARIO_HINTS: dict[str, str] = {
     "faults[].channels": "a list of 0-based channel indices, e.g. [0]",
 }
 
+#: what to write for a missing required key of a scenario (ErrorRules.required)
 SCENARIO_REQUIRED: dict[str, str] = {
     "targets[].t": "<the time in s from which the goal holds>",
     "targets[].q": f"<a list of {_N} joint angles (rad)>",
@@ -267,6 +271,7 @@ SCENARIO_REQUIRED: dict[str, str] = {
 _TIME_RANGE = "a range [low, high] of times in s with 0 <= low <= high"
 _DURATION_RANGE = "a range [low, high] of durations in s with 0 < low <= high"
 
+#: what a campaign field accepts
 CAMPAIGN_HINTS: dict[str, str] = {
     "base": 'the path of the base scenario, relative to the campaign file, e.g. "../scenarios/paper_healthy.toml"',
     "variants": "at least one [[variants]] table with a name",
@@ -294,6 +299,7 @@ for _sensor in SENSORS:
         "a range [low, high] of factors, 0 < low <= high"
     )
 
+#: what to write for a missing required key of a campaign
 CAMPAIGN_REQUIRED: dict[str, str] = {
     "base": '"<path of the base scenario, relative to the campaign file>"',
     "variants": '<at least one [[variants]] table, e.g. name = "aic_static">',

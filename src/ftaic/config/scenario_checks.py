@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from typing import Any, NoReturn
 
-from ftaic.config.messages import _show
+from ftaic.config.messages import show
 from ftaic.config.scenario_schema import Scenario
 from ftaic.errors import ConfigError
 from ftaic.robots import ROBOT_DIMS
@@ -18,7 +18,7 @@ from ftaic.vocabulary import FAULT_PARAMETER
 
 
 def _fail(source: str, field: str, value: Any, expected: str) -> NoReturn:
-    raise ConfigError(f"{source}: {field}: got {_show(value)}; {expected}")
+    raise ConfigError(f"{source}: {field}: got {show(value)}; {expected}")
 
 
 def _missing(source: str, field: str, expected: str) -> NoReturn:
