@@ -1,15 +1,23 @@
 """A step object for external control loops (e.g. a ROS node at 1 kHz).
 
->>> ctrl = UAIC.from_scenario("scenarios/paper_healthy.toml")   # doctest: +SKIP
->>> u = ctrl.step(reading, goal)                                 # doctest: +SKIP
+>>> ctrl = UAICStepper.from_scenario("scenarios/paper_healthy.toml")   # doctest: +SKIP
+>>> u = ctrl.step(reading, goal)                                        # doctest: +SKIP
 
 Built on the compiled fast path's pieces (:func:`ftaic.fast.kernels.uaic_step`); the
-pure, batched reference controller is :class:`ftaic.inference.UAIC`.
+pure, batched reference controller is :class:`ftaic.inference.UAIC`. ``UAIC`` here is the
+step object's old name, kept as an alias.
+
+Everything the compiled step reads is checked in Python first, because the compiled code
+does not check shapes: a reading of the wrong length used to give torques of −4e261 and then
+abort the process. Inputs that cannot be a reading, a goal, a state or a precision raise
+:class:`ValueError` naming the argument, the expected shape and the one received.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
+from typing import Any, Self
 
 import numpy as np
 
@@ -19,12 +27,75 @@ from ftaic.robots.base import Array
 from ftaic.scenario import Scenario, load_scenario
 from ftaic.sensors.reading import Reading
 
+#: dtype kinds taken as numbers and converted to float64: floats, signed and unsigned
+#: integers. Booleans, complex numbers, strings, objects and dates are refused.
+_REAL_KINDS = "fiu"
 
-class UAIC:
-    """u-AIC with its state inside: ``u = ctrl.step(reading, goal)``, one trial."""
+
+def _describe(value: Any) -> str:
+    """What a value that is not an array of numbers is, for an error message."""
+    if value is None:
+        return "None"
+    text = repr(value)
+    if len(text) > 40:
+        text = text[:37] + "..."
+    return f"a {type(value).__name__} ({text})"
+
+
+def _vector_into(out: np.ndarray, name: str, value: Any, what: str) -> None:
+    """Check that ``value`` is a 1-D array of real numbers of ``out``'s length and copy it
+    into ``out`` as float64; else ValueError naming ``name``, the expected shape and ``what``
+    it holds, and what was received. (Kept lean: it runs twice in every step.)"""
+    try:
+        arr = np.asarray(value)
+    except (ValueError, TypeError, OverflowError, RecursionError) as err:
+        raise ValueError(f"{_expected(out, name, what)}, got {_describe(value)}: {err}") from None
+    if arr.shape != out.shape or arr.dtype.kind not in _REAL_KINDS:
+        expected = _expected(out, name, what)
+        if arr.ndim == 0:  # None, a number, a string, a dict...
+            raise ValueError(f"{expected}, got {_describe(value)}")
+        if arr.dtype.kind not in _REAL_KINDS:
+            raise ValueError(
+                f"{expected} of real numbers, got dtype {arr.dtype} of shape {arr.shape}"
+            )
+        raise ValueError(f"{expected}, got {arr.shape}")
+    out[...] = arr  # float, int or uint to float64
+
+
+def _expected(out: np.ndarray, name: str, what: str) -> str:
+    return f"{name}: expected shape {out.shape} ({what})"
+
+
+def _all_finite(x: np.ndarray) -> bool:
+    """No NaN or ±inf in ``x``. A finite sum proves it; a sum that overflowed on finite
+    values does not prove the contrary, so then each value is checked. (On a Python list: for
+    the few numbers of a step, 3× faster than np.isfinite(x).all().)"""
+    values = x.tolist()
+    return math.isfinite(sum(values)) or all(map(math.isfinite, values))
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    view = a.view()
+    view.flags.writeable = False
+    return view
+
+
+class UAICStepper:
+    """u-AIC with its state inside: ``u = ctrl.step(reading, goal)``, one trial.
+
+    Attributes
+    ----------
+    n, m : joints and camera coordinates (read only)
+    precision : [P_yq, P_yq̇, P_yv], 2n + m weights ≥ 0; write into it
+        (``ctrl.precision[0] = 0.0``) or assign a new vector to drop or recover a channel
+    mu, mu_u, iota, u_hist : the state the compiled step updates in place: the belief
+        [μ_q, μ_q̇], the action μ_u, the integral ι and the last ``delay + 1`` actions (read-only
+        views; :meth:`reset` sets them)
+    """
 
     def __init__(self, setup) -> None:  # noqa: ANN001 - a ftaic.sim.build.RunSetup
         from ftaic.fast.driver import _pack, supported
+        from ftaic.fast.kernels import uaic_step
 
         if not isinstance(setup.controller, ReferenceUAIC):
             raise ConfigError("controller.type: the step API runs the u-AIC; set type = 'uaic'")
@@ -33,45 +104,158 @@ class UAIC:
             raise ConfigError(f"step API: {reason}")
         packed = _pack(setup, "off")
         self._ci, self._cf, self._rp, self._gp = packed[0], packed[1], packed[2], packed[3]
-        self._ctrl, prec = packed[7], packed[8]
-        self.precision = prec.copy()  # [P_yq, P_yq̇, P_yv]: change to recover a channel
-        self.n = setup.robot.n
-        self._delay = setup.scenario.simulation.control_delay_steps
+        self._ctrl = packed[7]
+        self._kernel = uaic_step
+        n, m = int(setup.robot.n), int(setup.robot.task_dim)
+        delay = int(setup.scenario.simulation.control_delay_steps)
+        self._n, self._m, self._delay = n, m, delay
+        self._reading_what = f"[y_q, y_dq, y_v] for {n} joints and {m} camera coordinates"
+        # the state the compiled step updates in place, in one buffer so that a step that
+        # goes non-finite is undone with one copy; the views are C-contiguous float64, the
+        # types the kernel is compiled for, and private, so they cannot be replaced
+        self._state = np.zeros(4 * n + (delay + 1) * n)
+        self._saved = np.empty_like(self._state)
+        self._mu = self._state[: 2 * n]
+        self._mu_u = self._state[2 * n : 3 * n]
+        self._iota = self._state[3 * n : 4 * n]
+        self._u_hist = self._state[4 * n :].reshape(delay + 1, n)
+        self._prec = np.array(packed[8], dtype=np.float64)  # own C-contiguous copy
+        # the checked inputs, copied in as float64 (the kernel's types, no recompilation)
+        self._y = np.empty(2 * n + m)
+        self._goal = np.empty(n)
         s = setup.scenario
         self.reset(np.asarray(s.robot.q0, dtype=float), np.asarray(s.robot.dq0, dtype=float))
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario | str | Path) -> UAIC:
+    def from_scenario(cls, scenario: Scenario | str | Path) -> Self:
         """From a scenario (or its TOML file): the controller, sensors' set-up and GP."""
         from ftaic.sim.build import build_run
 
         s = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         return cls(build_run(s, free_energy=False))
 
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return self._n
+
+    @property
+    def m(self) -> int:
+        """Number of camera (task-space) coordinates in a reading."""
+        return self._m
+
+    @property
+    def mu(self) -> Array:
+        """Belief [μ_q, μ_q̇], shape (2n,), read only."""
+        return _read_only(self._mu)
+
+    @property
+    def mu_u(self) -> Array:
+        """Action belief μ_u (the last command), shape (n,), read only."""
+        return _read_only(self._mu_u)
+
+    @property
+    def iota(self) -> Array:
+        """PID integral ι, shape (n,), read only."""
+        return _read_only(self._iota)
+
+    @property
+    def u_hist(self) -> Array:
+        """The last ``delay + 1`` commands, newest first, shape (delay + 1, n), read only."""
+        return _read_only(self._u_hist)
+
+    @property
+    def precision(self) -> Array:
+        """[P_yq, P_yq̇, P_yv], shape (2n + m,), finite weights ≥ 0; 0 drops a channel.
+
+        A view of the controller's own vector: ``ctrl.precision[j] = 0.0`` changes it.
+        Assigning a vector checks its shape and values and copies it in; values written in
+        place are checked at the next :meth:`step`.
+        """
+        return self._prec.view()
+
+    @precision.setter
+    def precision(self, value: Array) -> None:
+        new = np.empty_like(self._prec)
+        _vector_into(new, "precision", value, self._precision_what)
+        self._check_weights(new)
+        self._prec[:] = new
+
+    @property
+    def _precision_what(self) -> str:
+        return f"[P_yq, P_yq̇, P_yv] for {self._n} joints and {self._m} camera coordinates"
+
+    @staticmethod
+    def _check_weights(p: np.ndarray) -> None:
+        if not (min(p.tolist()) >= 0.0 and _all_finite(p)):
+            raise ValueError(f"precision: expected finite weights >= 0, got {p.tolist()}")
+
     def reset(self, q0: Array, dq0: Array) -> None:
-        """μ_x = [q0, q̇0], μ_u = 0, ι = 0, no past actions."""
-        self.mu = np.concatenate([q0, dq0]).astype(float)
-        self.mu_u = np.zeros(self.n)
-        self.iota = np.zeros(self.n)
-        self.u_hist = np.zeros((self._delay + 1, self.n))
+        """μ_x = [q0, q̇0], μ_u = 0, ι = 0, no past actions.
+
+        ``q0`` and ``dq0``: 1-D arrays of n finite numbers (integers are converted to float);
+        anything else raises ValueError and leaves the state as it was.
+        """
+        n = self._n
+        q, dq = np.empty(n), np.empty(n)
+        _vector_into(q, "q0", q0, f"joint angles for {n} joints")
+        _vector_into(dq, "dq0", dq0, f"joint velocities for {n} joints")
+        for name, v in (("q0", q), ("dq0", dq)):
+            if not _all_finite(v):
+                raise ValueError(f"{name}: expected finite numbers, got {v.tolist()}")
+        self._state[:] = 0.0
+        self._mu[:n] = q
+        self._mu[n:] = dq
 
     def step(self, reading: Reading | Array, goal: Array) -> Array:
-        """One control step; ``reading`` is a :class:`Reading` or the stacked
-        [y_q, y_q̇, y_v] (NaN where missing). Returns the torque to apply."""
-        from ftaic.fast.kernels import uaic_step
+        """One control step; returns the torque to apply, shape (n,), finite.
 
-        y = reading.stacked() if isinstance(reading, Reading) else reading
-        return uaic_step(
+        ``reading``: a :class:`Reading` or the stacked [y_q, y_q̇, y_v], a 1-D array of
+        2n + m numbers. A non-finite value (NaN, +inf or −inf) marks that channel missing this
+        step, as in the closed loop (:func:`ftaic.inference.free_energy.sensory_prediction_error`).
+        ``goal``: the joint-space goal, 1-D, n finite numbers.
+
+        Integer arrays (and lists of ints) are converted to float; booleans, complex
+        numbers, strings and objects are refused. Every refusal is a :class:`ValueError`
+        naming the argument, and leaves the controller's state as it was; so does a step
+        whose belief or torque comes out non-finite (inputs far outside the arm's range),
+        which is undone.
+        """
+        if isinstance(reading, Reading):
+            try:
+                reading = reading.stacked()
+            except (ValueError, TypeError) as err:
+                raise ValueError(
+                    f"reading: its fields do not stack into {self._reading_what}: {err}"
+                ) from None
+        _vector_into(self._y, "reading", reading, self._reading_what)
+        _vector_into(self._goal, "goal", goal, f"joint angles for {self._n} joints")
+        if not _all_finite(self._goal):
+            raise ValueError(f"goal: expected finite numbers, got {self._goal.tolist()}")
+        self._check_weights(self._prec)
+        self._saved[...] = self._state
+        u = self._kernel(
             self._ci,
             self._cf,
             self._rp,
             self._gp,
             self._ctrl,
-            self.precision,
-            self.mu,
-            self.mu_u,
-            self.iota,
-            self.u_hist,
-            np.asarray(y, dtype=float),
-            np.asarray(goal, dtype=float),
+            self._prec,
+            self._mu,
+            self._mu_u,
+            self._iota,
+            self._u_hist,
+            self._y,
+            self._goal,
         )
+        if not _all_finite(self._state):
+            self._state[...] = self._saved
+            raise ValueError(
+                f"step: the belief or the torque came out non-finite (u = {u.tolist()}): a "
+                "reading, goal or precision far outside the arm's range? The step was undone"
+            )
+        return u
+
+
+#: the step object's old name (before it was renamed to tell it from ftaic.inference.UAIC)
+UAIC = UAICStepper
