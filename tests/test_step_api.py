@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
+import ftaic.control as control
 from ftaic.control import UAIC
 from ftaic.errors import ConfigError
 from ftaic.scenario import load_scenario
+from ftaic.sensors.reading import Reading
 from ftaic.sim.build import build_run
 from ftaic.sim.closed_loop import run_batch
 
@@ -43,3 +47,184 @@ def test_step_api_refuses_the_aic():
     s = shortened(load_scenario(SCENARIOS / "authors_matlab_aic.toml"), 0.1)
     with pytest.raises(ConfigError, match="controller.type"):
         UAIC.from_scenario(s)
+
+
+# -- the checks before the compiled step (issue #11, item 8) --------------------------------
+
+Y = np.array([-np.pi / 2, 0.0, 0.0, 0.0, np.nan, np.nan])  # no camera frame
+GOAL = np.array([-0.2, 0.5])
+READING = r"reading: expected shape (6,) ([y_q, y_dq, y_v] for 2 joints and 2 camera coordinates)"
+
+
+@pytest.fixture(scope="module")
+def _stepper():
+    return control.UAICStepper.from_scenario(SCENARIOS / "paper_healthy.toml")
+
+
+@pytest.fixture
+def stepper(_stepper):
+    """The module's step object, reset to the scenario's start and precisions."""
+    s = load_scenario(SCENARIOS / "paper_healthy.toml")
+    _stepper.reset(np.asarray(s.robot.q0, float), np.asarray(s.robot.dq0, float))
+    _stepper.precision = np.array([1.0, 1.0, 1.0, 1.0, 0.2, 0.2])
+    return _stepper
+
+
+def state(ctrl):
+    return [ctrl.mu.copy(), ctrl.mu_u.copy(), ctrl.iota.copy(), ctrl.u_hist.copy()]
+
+
+def assert_state_is(ctrl, before):
+    for now, then in zip(state(ctrl), before, strict=True):
+        np.testing.assert_array_equal(now, then)
+
+
+def test_uaic_is_the_old_name_of_the_stepper():
+    assert UAIC is control.UAICStepper
+
+
+def test_a_reading_of_the_wrong_length_is_refused_before_the_kernel(stepper):
+    before = state(stepper)
+    with pytest.raises(ValueError, match=re.escape(READING + ", got (3,)")):
+        stepper.step(np.zeros(3), GOAL)
+    with pytest.raises(ValueError, match=re.escape("goal: expected shape (2,)") + ".*got \\(3,\\)"):
+        stepper.step(Y, np.zeros(3))
+    assert_state_is(stepper, before)
+    assert np.all(np.isfinite(stepper.step(Y, GOAL)))
+
+
+BAD = {
+    "too long": np.zeros(7),
+    "empty": np.zeros(0),
+    "2-D": np.zeros((1, 6)),
+    "0-d": np.array(1.0),
+    "a float": 1.0,
+    "None": None,
+    "a string": "0 0 0 0 0 0",
+    "strings": ["0"] * 6,
+    "a list with a string": [0.0, 0.0, 0.0, 0.0, 0.0, "x"],
+    "a list with None": [0.0, 0.0, 0.0, 0.0, 0.0, None],
+    "ragged": [[0.0, 0.0], [0.0]],
+    "complex": np.zeros(6, dtype=complex),
+    "object": np.zeros(6, dtype=object),
+    "bool": np.zeros(6, dtype=bool),
+    "a dict": {"y_q": [0.0, 0.0]},
+    "a generator": (0.0 for _ in range(6)),
+}
+
+
+@pytest.mark.parametrize("what", sorted(BAD))
+def test_what_is_not_a_reading_is_a_value_error_naming_it(stepper, what):
+    before = state(stepper)
+    with pytest.raises(ValueError, match=re.escape(READING)):
+        stepper.step(BAD[what], GOAL)
+    assert_state_is(stepper, before)
+
+
+@pytest.mark.parametrize("what", sorted(BAD))
+def test_what_is_not_a_goal_is_a_value_error_naming_it(stepper, what):
+    bad = BAD[what]
+    if isinstance(bad, np.ndarray) and bad.shape == (6,):
+        bad = bad[:2]  # the right length: the dtype is what is refused
+    before = state(stepper)
+    with pytest.raises(ValueError, match=re.escape("goal: expected shape (2,) (joint angles")):
+        stepper.step(Y, bad)
+    assert_state_is(stepper, before)
+
+
+@pytest.mark.parametrize("goal", [[np.nan, 0.5], [-0.2, np.inf], [-np.inf, 0.5]])
+def test_a_goal_must_be_finite(stepper, goal):
+    with pytest.raises(ValueError, match="goal: expected finite numbers"):
+        stepper.step(Y, goal)
+
+
+def test_integers_are_converted_to_float(stepper):
+    u_float = stepper.step(np.array([-1.0, 0.0, 0.0, 0.0, 0.0, 1.0]), np.array([0.0, 1.0])).copy()
+    stepper.reset(np.array([-np.pi / 2, 0.0]), np.zeros(2))
+    u_int = stepper.step([-1, 0, 0, 0, 0, 1], np.array([0, 1], dtype=np.int32))
+    np.testing.assert_array_equal(u_int, u_float)
+
+
+def test_inf_in_a_reading_is_a_missing_channel_like_nan(stepper):
+    y = Y.copy()
+    y[0] = np.nan
+    u_nan = stepper.step(y, GOAL).copy()
+    after_nan = state(stepper)
+    stepper.reset(np.array([-np.pi / 2, 0.0]), np.zeros(2))
+    y[0], y[4], y[5] = np.inf, -np.inf, np.inf
+    u_inf = stepper.step(y, GOAL)
+    np.testing.assert_array_equal(u_inf, u_nan)
+    assert_state_is(stepper, after_nan)
+
+
+def test_a_reading_object_is_its_stacked_array(stepper):
+    r = Reading(t=0.0, y_q=Y[:2], y_dq=Y[2:4], y_v=Y[4:])
+    u_reading = stepper.step(r, GOAL).copy()
+    stepper.reset(np.array([-np.pi / 2, 0.0]), np.zeros(2))
+    np.testing.assert_array_equal(stepper.step(Y, GOAL), u_reading)
+    with pytest.raises(ValueError, match="reading: "):
+        stepper.step(Reading(t=0.0, y_q=Y[:2], y_dq=Y[2:4], y_v=Y[4:5]), GOAL)
+    with pytest.raises(ValueError, match="reading: "):
+        stepper.step(Reading(t=0.0, y_q=None, y_dq=None, y_v=None), GOAL)
+
+
+def test_a_step_that_goes_non_finite_is_undone(stepper):
+    before = state(stepper)
+    with pytest.raises(ValueError, match="step: the belief or the torque came out non-finite"):
+        stepper.step(np.full(6, 1e308), GOAL)
+    assert_state_is(stepper, before)
+    assert np.all(np.isfinite(stepper.step(Y, GOAL)))
+
+
+def test_reset_checks_its_arguments(stepper):
+    before = state(stepper)
+    for q0, dq0, name in [
+        (np.zeros(3), np.zeros(2), "q0: expected shape (2,)"),
+        (np.zeros(2), np.zeros((2, 1)), "dq0: expected shape (2,)"),
+        ("0 0", np.zeros(2), "q0: expected shape (2,)"),
+        (np.zeros(2), None, "dq0: expected shape (2,)"),
+        ([0.0, np.nan], np.zeros(2), "q0: expected finite numbers"),
+        (np.zeros(2), [np.inf, 0.0], "dq0: expected finite numbers"),
+    ]:
+        with pytest.raises(ValueError, match=re.escape(name)):
+            stepper.reset(q0, dq0)
+        assert_state_is(stepper, before)
+    stepper.reset([0, 1], (0, 0))
+    np.testing.assert_array_equal(stepper.mu, [0.0, 1.0, 0.0, 0.0])
+
+
+def test_precision_keeps_its_shape_and_is_checked(stepper):
+    with pytest.raises(
+        ValueError, match=re.escape("precision: expected shape (6,)") + ".*got \\(3,\\)"
+    ):
+        stepper.precision = np.ones(3)
+    for bad in ([1.0, 1.0, 1.0, 1.0, 0.2, -0.2], [1.0, 1.0, np.nan, 1.0, 0.2, 0.2]):
+        with pytest.raises(ValueError, match="precision: expected finite weights >= 0"):
+            stepper.precision = bad
+    np.testing.assert_array_equal(stepper.precision, [1.0, 1.0, 1.0, 1.0, 0.2, 0.2])
+    stepper.precision = [0, 1, 1, 1, 0.2, 0.2]  # a list of ints and floats: recover channel 0
+    assert np.all(np.isfinite(stepper.step(Y, GOAL)))
+    view = stepper.precision
+    view.shape = (3, 2)  # reshapes the view only
+    assert stepper.precision.shape == (6,)
+    stepper.precision[1] = np.nan  # written in place: checked at the next step
+    before = state(stepper)
+    with pytest.raises(ValueError, match="precision: expected finite weights >= 0"):
+        stepper.step(Y, GOAL)
+    assert_state_is(stepper, before)
+    stepper.precision[1] = 1.0
+    assert np.all(np.isfinite(stepper.step(Y, GOAL)))
+
+
+def test_the_state_cannot_be_replaced_or_written(stepper):
+    for name, shape in [("mu", (4,)), ("mu_u", (2,)), ("iota", (2,)), ("u_hist", (2, 2))]:
+        with pytest.raises(AttributeError):
+            setattr(stepper, name, np.zeros(3))
+        with pytest.raises(ValueError, match="read-only"):
+            getattr(stepper, name)[...] = 1.0
+        assert getattr(stepper, name).shape == shape
+    for name in ("n", "m"):
+        with pytest.raises(AttributeError):
+            setattr(stepper, name, 5)
+    assert (stepper.n, stepper.m) == (2, 2)
+    assert np.all(np.isfinite(stepper.step(Y, GOAL)))
