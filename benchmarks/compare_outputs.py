@@ -5,8 +5,14 @@
 
 ``capture`` runs, with ``PYTHONPATH=TREE/src`` and a cache of its own (``OUT/cache``, so GP
 fits and calibrations are recomputed by that tree's code), every shipped scenario through
-``ftaic simulate`` on the fast path and on the reference path (``--reference``), ``ftaic
-reproduce`` and ``ftaic campaign campaigns/quick.toml``. ``compare`` checks:
+``ftaic simulate`` on the fast path and on the reference path (``--reference``), the same
+runs through ``ftaic.sim.closed_loop.simulate`` saving every recorded array at full precision
+(``trajectory.csv`` keeps 10 digits), ``ftaic reproduce`` and ``ftaic campaign
+campaigns/quick.toml``. ``compare`` checks:
+
+- the full-precision arrays (states, beliefs, torques, readings, F, residuals, each test's
+  d², threshold and normalised statistic): within 1e-12 of the array's largest magnitude,
+  NaN at the same places; alarms and isolation events identical;
 
 - ``trajectory.csv``: same columns and rows; every numeric column within 1e-12 relative to
   the column's largest magnitude (``|a - b| <= 1e-12 * max(max|a|, tiny)``); the ``alarm``
@@ -53,6 +59,37 @@ def _run(tree: Path, out: Path, args: list[str], log) -> float:
     return wall
 
 
+ARRAYS_SCRIPT = r"""
+import sys, numpy as np
+from ftaic.scenario import load_scenario
+from ftaic.sim.closed_loop import simulate
+path, dest, reference = sys.argv[1], sys.argv[2], sys.argv[3] == "1"
+r = simulate(load_scenario(path), reference=reference)
+out = {k: np.asarray(getattr(r, k)) for k in
+       ("q", "dq", "mu_q", "mu_dq", "u", "F", "residual", "y_q", "y_dq", "y_v")}
+for k, v in r.extra.items():
+    if k == "events":
+        out["events"] = np.array(list(v) if v is not None else [], dtype=np.int64).reshape(-1, 3)
+    elif isinstance(v, np.ndarray) and v.dtype != object:
+        out["extra_" + k] = v
+np.savez(dest, **out)
+"""
+
+
+def _arrays(tree: Path, out: Path, path: Path, label: str, log) -> None:
+    dest = out / "arrays" / label / f"{path.stem}.npz"
+    if dest.exists():
+        return
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, PYTHONPATH=str(tree / "src"), FTAIC_CACHE_DIR=str(out / "cache"))
+    flag = "1" if label == "reference" else "0"
+    proc = subprocess.run([sys.executable, "-c", ARRAYS_SCRIPT, str(path), str(dest), flag],
+                          cwd=tree, env=env, capture_output=True, text=True)  # fmt: skip
+    log.write(f"$ arrays {label} {path.stem}: exit {proc.returncode}\n{proc.stderr[-2000:]}\n")
+    if proc.returncode != 0:
+        raise SystemExit(f"arrays of {path.stem} ({label}) failed in {tree}: {proc.stderr[-500:]}")
+
+
 def capture(tree: Path, out: Path, only: list[str]) -> None:
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "capture.log", "a") as log:
@@ -62,10 +99,10 @@ def capture(tree: Path, out: Path, only: list[str]) -> None:
                 continue
             for label, extra in (("fast", []), ("reference", ["--reference"])):
                 dest = out / label / path.stem
-                if (dest / "summary.json").exists():
-                    continue
-                wall = _run(tree, out, ["simulate", str(path), "--out", str(dest), *extra], log)
-                print(f"{label:9s} {path.stem:28s} {wall:7.1f} s", flush=True)
+                if not (dest / "summary.json").exists():
+                    wall = _run(tree, out, ["simulate", str(path), "--out", str(dest), *extra], log)
+                    print(f"{label:9s} {path.stem:28s} {wall:7.1f} s", flush=True)
+                _arrays(tree, out, path, label, log)
         if not only or "reproduce" in only:
             if not (out / "reproduce" / "table1.csv").exists():
                 wall = _run(tree, out, ["reproduce", "--out", str(out / "reproduce")], log)
@@ -139,8 +176,48 @@ def _compare_table(a: Path, b: Path) -> list[str]:
     return []
 
 
+def _compare_arrays(a: Path, b: Path) -> tuple[list[str], float]:
+    problems, worst = [], 0.0
+    with np.load(a) as fa, np.load(b) as fb:
+        if set(fa.files) != set(fb.files):
+            return [f"arrays differ: {sorted(set(fa.files) ^ set(fb.files))}"], np.inf
+        for name in fa.files:
+            x, y = fa[name], fb[name]
+            if x.shape != y.shape:
+                problems.append(f"{name}: shape {x.shape} != {y.shape}")
+                continue
+            if x.dtype.kind in "biu" or name == "events":
+                if not np.array_equal(x, y):
+                    problems.append(f"{name}: differs")
+                continue
+            if not np.array_equal(np.isnan(x), np.isnan(y)):
+                problems.append(f"{name}: NaN pattern differs")
+                continue
+            both = np.isfinite(x) & np.isfinite(y)
+            if not np.array_equal(x[~both], y[~both], equal_nan=True):
+                problems.append(f"{name}: inf pattern differs")
+                continue
+            scale = max(float(np.max(np.abs(x[both]), initial=0.0)), 1e-300)
+            err = float(np.max(np.abs(x[both] - y[both]), initial=0.0)) / scale
+            worst = max(worst, err)
+            if err > RTOL:
+                problems.append(f"{name}: relative difference {err:.2e}")
+    return problems, worst
+
+
 def compare(base: Path, new: Path) -> int:
     failed = 0
+    for label in ("fast", "reference"):
+        for arr in sorted((base / "arrays" / label).glob("*.npz")):
+            other = new / "arrays" / label / arr.name
+            problems, worst = (
+                _compare_arrays(arr, other) if other.exists() else (["missing"], np.inf)
+            )
+            failed += bool(problems)
+            status = "same" if not problems else "DIFFERS"
+            print(f"arrays {label:9s} {arr.stem:28s} {status} (worst relative {worst:.1e})")
+            for p in problems[:5]:
+                print(f"    {p}")
     for label in ("fast", "reference"):
         for run in sorted((base / label).glob("*")):
             other = new / label / run.name
@@ -164,7 +241,9 @@ def compare(base: Path, new: Path) -> int:
                 print(f"    {p}")
     for name, rel in (("reproduce", "reproduce/table1.csv"), ("quick", "quick/trials.parquet")):
         if (base / rel).exists():
-            problems = _compare_table(base / rel, new / rel) if (new / rel).exists() else ["missing"]
+            problems = (
+                _compare_table(base / rel, new / rel) if (new / rel).exists() else ["missing"]
+            )
             failed += bool(problems)
             print(f"{name:9s} {rel:28s} {'identical' if not problems else 'DIFFERS'}")
             for p in problems:

@@ -14,7 +14,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ftaic.scenario import load_scenario  # noqa: E402
-from ftaic.sim.closed_loop import simulate_batch  # noqa: E402
+from ftaic.simulation import simulate_batch  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SEEDS = [11, 12, 13]

@@ -25,7 +25,7 @@ from ftaic.robots import make_robot  # noqa: E402
 from ftaic.scenario import load_scenario, scenario_gp_box  # noqa: E402
 from ftaic.sensors import DistortedCamera  # noqa: E402
 from ftaic.sim.build import build_run  # noqa: E402
-from ftaic.sim.closed_loop import prepared_setup  # noqa: E402
+from ftaic.simulation import prepared_setup  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SEEDS = list(range(1, 21))
@@ -137,7 +137,7 @@ def encoder_fault_figure() -> None:
         ax.plot(r.t, r.mu_q[:, 1], lw=1.0, ls="--", label="μ_q₂ (belief)")
         ax.plot(r.t, r.y_q[:, 1], lw=0.6, alpha=0.7, label="y_q₂ (encoder)")
         ax.plot(r.t, r.goal[:, 1], lw=0.8, color="k", ls=":", label="goal")
-        for k, _, _ in r.extra["events"][:1]:
+        for k, _, _ in r.events[:1]:
             ax.axvline(k * 1e-3, color="r", lw=0.8, label=f"isolated at {k * 1e-3:.3f} s")
         ax.axvline(8.0, color="grey", lw=0.6)
         ax.set_xlim(6.0, 20.0)

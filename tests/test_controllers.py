@@ -57,8 +57,13 @@ def make_aic(camera=CAMERA, **kw) -> AIC:
     return AIC(AICSettings(n=N, camera_dim=M, dt=DT, **kw), camera)
 
 
+def stacked_precision(yq, ydq, yv) -> SensoryPrecision:
+    """The SensoryPrecision of the diagonals P_yq, P_yq̇, P_yv (stacked, ..., 2N + M)."""
+    return SensoryPrecision(np.concatenate([yq, ydq, yv], axis=-1), N)
+
+
 def random_precision(rng, batch=()) -> SensoryPrecision:
-    return SensoryPrecision(
+    return stacked_precision(
         yq=rng.uniform(0.3, 2.0, batch + (N,)),
         ydq=rng.uniform(0.3, 2.0, batch + (N,)),
         yv=rng.uniform(0.1, 0.5, batch + (M,)),
@@ -338,7 +343,9 @@ def spoil(reading: Reading, status) -> tuple[Reading, np.ndarray]:
 
 def zero_missing(prec: SensoryPrecision, missing: np.ndarray) -> SensoryPrecision:
     keep = ~missing
-    return SensoryPrecision(prec.yq * keep[:N], prec.ydq * keep[N : 2 * N], prec.yv * keep[2 * N :])
+    return stacked_precision(
+        prec.yq * keep[:N], prec.ydq * keep[N : 2 * N], prec.yv * keep[2 * N :]
+    )
 
 
 def strict_step(ctrl, state, reading, goal):
@@ -437,7 +444,7 @@ B = 5
 
 
 def prec_row(p: SensoryPrecision, b: int) -> SensoryPrecision:
-    return SensoryPrecision(p.yq[b], p.ydq[b], p.yv[b])
+    return stacked_precision(p.yq[b], p.ydq[b], p.yv[b])
 
 
 def reading_row(r: Reading, b: int) -> Reading:
@@ -692,7 +699,7 @@ def test_uaic_stability_number_matches_hessian_eigenvalue():
     JᵀJ attains the bound, dt κ_μ λ_max(H) equals the stability number."""
     rng = np.random.default_rng(13)
     scale = np.sqrt(5.25)
-    prec = SensoryPrecision(np.array([1.0, 0.4]), np.array([2.5, 0.7]), np.array([0.3, 0.3]))
+    prec = stacked_precision(np.array([1.0, 0.4]), np.array([2.5, 0.7]), np.array([0.3, 0.3]))
     ctrl = make_uaic(camera=LinearCamera(scale), prec_x=np.array([0.5, 1.2, 0.8, 1.1]))
     mu_x = rng.uniform(-1, 1, 2 * N)
     x_hat = mu_x + rng.normal(0, 0.1, 2 * N)
@@ -737,7 +744,7 @@ def aic_gradient_from_step(ctrl: AIC, mu_tilde, goal, reading, prec):
 def test_aic_stability_number_against_hessian_eigenvalues(camera):
     rng = np.random.default_rng(14)
     cam = {"none": None, "linear": LinearCamera(np.sqrt(5.25)), "distorted": CAMERA}[camera]
-    prec = SensoryPrecision(np.array([1.0, 0.6]), np.array([1.4, 0.8]), np.array([0.5, 0.5]))
+    prec = stacked_precision(np.array([1.0, 0.6]), np.array([1.4, 0.8]), np.array([0.5, 0.5]))
     ctrl = make_aic(camera=cam, prec_mu=np.array([1.0, 2.0]), prec_mu_p=np.array([0.5, 1.5]))
     goal = np.array([-0.2, 0.3])
     mu_tilde = rng.uniform(-1, 1, 3 * N)

@@ -9,19 +9,20 @@ whole module takes a few seconds.
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ftaic.calibration import calibrate, calibration_for
+from ftaic.diagnosis import decision
 from ftaic.diagnosis.calibration import (
     CALIBRATION_ENTROPY,
     MOMENTS_KEY,
     THRESHOLD_KEY,
     cached_calibration_path,
-    calibrate,
-    calibration_for,
     calibration_key,
     calibration_seeds,
     load_calibration,
@@ -33,6 +34,7 @@ from ftaic.diagnosis.isolation import NONE, WHOLE_SENSOR, IsolationSettings, iso
 from ftaic.diagnosis.mahalanobis import covariance_cholesky, mahalanobis, mahalanobis_sq
 from ftaic.diagnosis.moments import MomentAccumulator, ResidualMoments
 from ftaic.diagnosis.residual_test import ResidualTest
+from ftaic.diagnosis.residual_test import TestOutcome as Outcome  # not a test class
 from ftaic.diagnosis.threshold import (
     chebyshev_bound,
     chebyshev_false_alarm_bound,
@@ -41,10 +43,10 @@ from ftaic.diagnosis.threshold import (
 from ftaic.errors import ConfigError
 from ftaic.inference.precision import SensoryPrecision
 from ftaic.scenario import Scenario, scenario_from_dict
-from ftaic.sensors.noise import BatchNormalStream, trial_generators
-from ftaic.sensors.suite import SENSOR_NOISE_STREAM
+from ftaic.seeds import SENSOR_NOISE_STREAM, trial_generators
+from ftaic.sensors.noise import BatchNormalStream
 from ftaic.sim.build import build_run
-from ftaic.sim.result import SimulationResult
+from ftaic.sim.result import DetectorRecord, SimulationResult
 
 # the brief's tiny scenario trips the (harmless here) belief-oscillation warning of build_run
 pytestmark = pytest.mark.filterwarnings("ignore:.*belief update oscillates:UserWarning")
@@ -767,12 +769,35 @@ def fdi_system() -> FDISystem:
 def test_after_isolation_excludes_the_channels_global_index(
     fdi_system, sensor_code, channel, global_index
 ):
+    """The FDI's isolation of trial 1 (the shared ``decision.isolate``, which
+    ``FDISystem._isolation`` runs on each isolating trial's rows of the state)."""
     fdi = fdi_system
     B, k = 3, 17
     state = fdi.start(np.zeros((B, N_JOINTS)), np.zeros((B, N_JOINTS)))
     sensor = np.array([NONE, sensor_code, NONE])
     chans = np.array([WHOLE_SENSOR, channel, WHOLE_SENSOR])
-    new = fdi._after_isolation(k, state, sensor, chans)
+    excluded, counters = state.excluded.copy(), state.counters.copy()
+    prec_p, prec_v = state.prec_p.values.copy(), state.prec_v.values.copy()
+    for b in np.flatnonzero(sensor != NONE):
+        decision.isolate(
+            excluded[b],
+            prec_p[b],
+            prec_v[b],
+            counters[b],
+            k,
+            int(sensor[b]),
+            int(chans[b]),
+            fdi.settings.refractory_steps,
+            N_JOINTS,
+            CAM_DIM,
+        )
+    new = replace(
+        state,
+        excluded=excluded,
+        counters=counters,
+        prec_p=SensoryPrecision(prec_p, N_JOINTS),
+        prec_v=SensoryPrecision(prec_v, N_JOINTS),
+    )
     expected = np.zeros((B, 2 * N_JOINTS + CAM_DIM), dtype=bool)
     expected[1, global_index] = True
     assert np.array_equal(new.excluded, expected)
@@ -784,11 +809,34 @@ def test_after_isolation_excludes_the_channels_global_index(
         exp[FIELD[sensor_code]][1, cols] = 0.0
         for name, arr in as_arrays(after).items():
             assert np.array_equal(arr, exp[name]), name
-    assert new.refractory_until.tolist() == [0, k + fdi.settings.refractory_steps, 0]
+    assert new.counters["refractory_until"].tolist() == [0, k + fdi.settings.refractory_steps, 0]
     assert not state.excluded.any()  # the old state is untouched
-    # nothing isolated: the same state back
-    same = fdi._after_isolation(k, state, np.full(B, NONE), np.full(B, WHOLE_SENSOR))
-    assert same is state
+    assert state.counters["refractory_until"].tolist() == [0, 0, 0]
+
+
+def test_isolation_step_without_an_alarm_leaves_the_state_alone(fdi_system):
+    """Nothing isolated: FDISystem._isolation copies nothing and changes nothing."""
+    fdi = fdi_system
+    B, k = 3, 17
+    state = fdi.start(np.zeros((B, N_JOINTS)), np.zeros((B, N_JOINTS)))
+    quiet = {
+        name: Outcome(
+            np.zeros(B),
+            np.full(B, len(ch)),
+            np.ones(B),
+            np.zeros(B),
+            np.zeros(B, dtype=bool),
+            np.zeros((B, len(ch))),
+        )
+        for name, ch in fdi.channels.items()
+    }
+    sensor, channel, same = fdi._isolation(k, state, quiet, B)
+    assert sensor.tolist() == [NONE] * B and channel.tolist() == [WHOLE_SENSOR] * B
+    assert same.excluded is state.excluded
+    assert same.prec_p.values is state.prec_p.values
+    assert same.prec_v.values is state.prec_v.values
+    assert np.array_equal(same.counters, state.counters)
+    assert same.mu_p is state.mu_p and same.mu_v is state.mu_v
 
 
 def test_fdi_start_state_has_the_isolation_estimators_own_precisions(fdi_system):
@@ -981,15 +1029,20 @@ def fault_scenario(sensor="encoder", kind="freeze", channels=(0,)) -> Scenario:
     return tiny_scenario(faults=[fault])
 
 
-def hand_result(q: np.ndarray, alarm: np.ndarray | None = None, seed: int = 0) -> SimulationResult:
-    """A single-run result with encoder readings = q + bounded noise (|noise| ≤ 2σ)."""
+def hand_result(
+    q: np.ndarray,
+    alarm: np.ndarray | None = None,
+    seed: int = 0,
+    events: list[tuple[int, int, int]] | None = None,
+) -> SimulationResult:
+    """A single-run result with encoder readings = q + bounded noise (|noise| ≤ 2σ), the
+    detector's ``alarm`` per step and its isolation ``events``."""
     rng = np.random.default_rng(seed)
     K = q.shape[0]
     noise = SIGMA_Q * np.clip(rng.standard_normal(q.shape), -2.0, 2.0)
     dq = np.gradient(q, DT_OBS, axis=0)
-    extra: dict = {"events": []}
-    if alarm is not None:
-        extra["alarm"] = alarm
+    events = [] if events is None else events
+    detector = DetectorRecord({}, alarm, None, [events], np.array([len(events)]))
     return SimulationResult(
         t=np.arange(K) * DT_OBS,
         q=q,
@@ -1007,7 +1060,7 @@ def hand_result(q: np.ndarray, alarm: np.ndarray | None = None, seed: int = 0) -
         scenario_name="hand",
         controller="uaic",
         wall_time_s=0.0,
-        extra=extra,
+        detector=detector,
     )
 
 
@@ -1036,8 +1089,7 @@ def test_frozen_encoder_on_a_moving_arm_becomes_observable_after_3_sigma():
     # detected 5 steps after it became observable, isolated right then
     alarm = np.zeros(K_OBS, dtype=bool)
     alarm[expected + 5 :] = True
-    result = hand_result(q, alarm=alarm, seed=1)
-    result.extra["events"] = [(expected + 5, ENC, 0)]
+    result = hand_result(q, alarm=alarm, seed=1, events=[(expected + 5, ENC, 0)])
     (diag,) = diagnose_faults(result, s)
     assert diag.status == "detected"
     assert diag.observable_time == pytest.approx(expected * DT_OBS)

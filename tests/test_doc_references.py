@@ -21,60 +21,12 @@ import re
 from functools import cache
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 THIS_FILE = Path(__file__).resolve()
 
 #: the citation of the internal design note that docs/conventions.md replaces
 SPEC_CITATION = "SPEC §"
 
-#: Files that still cite the internal design note by section. Other developers are rewriting
-#: them; whoever edits one replaces its citations with docs/conventions.md anchors and removes
-#: it from this tuple (test_spec_allow_list_only_shrinks fails once a listed file is clean).
-#: The tuple only shrinks and must end empty.
-SPEC_ALLOWED: tuple[str, ...] = (
-    "scenarios/authors_matlab_aic.toml",
-    "scenarios/authors_matlab_aic_block.toml",
-    "scenarios/authors_matlab_uaic.toml",
-    "scenarios/paper_camera_fault.toml",
-    "scenarios/paper_encoder_fault.toml",
-    "scenarios/paper_healthy.toml",
-    "src/ftaic/baselines/ukf.py",
-    "src/ftaic/baselines/ukf_loop.py",
-    "src/ftaic/campaign/spec.py",
-    "src/ftaic/campaign/trial.py",
-    "src/ftaic/diagnosis/calibration.py",
-    "src/ftaic/diagnosis/evaluation.py",
-    "src/ftaic/diagnosis/fdi.py",
-    "src/ftaic/diagnosis/isolation.py",
-    "src/ftaic/diagnosis/moments.py",
-    "src/ftaic/diagnosis/threshold.py",
-    "src/ftaic/fast/kernels.py",
-    "src/ftaic/inference/aic.py",
-    "src/ftaic/inference/base.py",
-    "src/ftaic/inference/estimator.py",
-    "src/ftaic/inference/free_energy.py",
-    "src/ftaic/inference/pid.py",
-    "src/ftaic/inference/uaic.py",
-    "src/ftaic/scenario.py",
-    "src/ftaic/sensors/camera.py",
-    "src/ftaic/sensors/faults.py",
-    "src/ftaic/sensors/noise.py",
-    "src/ftaic/sensors/reading.py",
-    "src/ftaic/sensors/suite.py",
-    "src/ftaic/sim/build.py",
-    "src/ftaic/sim/closed_loop.py",
-    "src/ftaic/sim/result.py",
-)
-
-#: (file, reference) pairs known to name a missing file, in files other developers are
-#: rewriting now. Fix the reference there and remove the pair (test_known_missing_are_still_
-#: missing fails once it is fixed). Must end empty.
-KNOWN_MISSING: tuple[tuple[str, str], ...] = (
-    # the chain is checked against Pinocchio in tests/test_panda.py
-    ("src/ftaic/fast/chain.py", "tests/test_fast_chain.py"),
-)
 
 #: a repository path: a top-level folder and what follows, with an optional #anchor
 REPO_PATH = re.compile(
@@ -82,7 +34,7 @@ REPO_PATH = re.compile(
     r"((?:docs|tests|scenarios|campaigns|benchmarks)/[\w./*-]*|src/ftaic(?:/[\w./*-]*)?)"
     r"(#[\w-]+)?"
 )
-#: a module path written without its src/ prefix (ftaic/fast/kernels.py)
+#: a module path written without its src/ prefix (ftaic/fast/loop.py)
 MODULE_PATH = re.compile(r"(?<![\w./-])(ftaic/[\w/]+\.py)\b")
 #: a Markdown link or image: [text](target)
 MD_LINK = re.compile(r"\]\(([^()\s]+)\)")
@@ -167,10 +119,6 @@ def _problems() -> list[str]:
     problems = []
     for path in scanned_files():
         for written, target, anchor in references(path):
-            if (rel(path), written) in KNOWN_MISSING:
-                continue
-            if path == THIS_FILE and written in {w for _, w in KNOWN_MISSING}:
-                continue  # this file names them in KNOWN_MISSING
             if not _exists(target):
                 problems.append(f"{rel(path)}: {written}: no such file or folder")
             elif anchor is not None and target.suffix == ".md":
@@ -202,33 +150,16 @@ def test_every_referenced_file_and_anchor_exists():
     assert not problems, "references to missing files or anchors:\n" + "\n".join(problems)
 
 
-def test_known_missing_are_still_missing():
-    """A fixed reference must leave KNOWN_MISSING."""
-    for file, written in KNOWN_MISSING:
-        refs = {w for w, _, _ in references(ROOT / file)}
-        assert written in refs, f"{file} no longer cites {written}: remove it from KNOWN_MISSING"
-        assert not (ROOT / written).exists(), f"{written} exists now: remove it from KNOWN_MISSING"
-
-
-def test_no_spec_citations_outside_the_allow_list():
+def test_no_spec_citations():
     offenders = []
     for path in scanned_files():
-        if path == THIS_FILE or rel(path) in SPEC_ALLOWED:
+        if path == THIS_FILE:
             continue
         for i, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
             if SPEC_CITATION in line:
                 offenders.append(f"{rel(path)}:{i}: {line.strip()}")
     assert not offenders, (
         "cite docs/conventions.md#<section> instead of the design note:\n" + "\n".join(offenders)
-    )
-
-
-@pytest.mark.parametrize("name", SPEC_ALLOWED)
-def test_spec_allow_list_only_shrinks(name: str):
-    path = ROOT / name
-    assert path.exists(), f"{name} is gone: remove it from SPEC_ALLOWED"
-    assert SPEC_CITATION in path.read_text(encoding="utf-8"), (
-        f"{name} no longer cites the design note: remove it from SPEC_ALLOWED"
     )
 
 

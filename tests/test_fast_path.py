@@ -25,14 +25,15 @@ from typing import Any
 import numpy as np
 import pytest
 
+from ftaic.calibration import calibrate, calibration_for
 from ftaic.diagnosis import streaming
-from ftaic.diagnosis.calibration import calibrate, calibration_for
 from ftaic.diagnosis.streaming import StreamSummary
 from ftaic.fast.driver import run_batch_fast
 from ftaic.scenario import Scenario, load_scenario, scenario_from_dict
 from ftaic.sim.build import RunSetup, build_run
 from ftaic.sim.closed_loop import TRAJECTORY, run_batch
-from ftaic.sim.result import SimulationResult
+from ftaic.sim.result import DetectorRecord, MonitorRecord, SimulationResult
+from ftaic.vocabulary import TESTS
 
 from .conftest import SCENARIOS
 
@@ -102,6 +103,65 @@ def assert_stream_equal(r: StreamSummary, f: StreamSummary, tol: float) -> None:
         )
 
 
+def assert_alarms_equal(name: str, r: Any, f: Any) -> None:
+    """Boolean alarms of the same shape, exactly equal."""
+    assert r.dtype == bool and f.dtype == bool, (name, r.dtype, f.dtype)
+    assert r.shape == f.shape, (name, r.shape, f.shape)
+    if not np.array_equal(r, f):
+        where = tuple(int(i) for i in np.argwhere(r != f)[0])
+        raise AssertionError(f"{name}: alarms differ, first at (trial, step) {where}")
+
+
+def assert_events_equal(r: list | None, f: list | None) -> None:
+    """The isolation events (step, sensor, channel) of every trial, exactly equal."""
+    assert (r is None) == (f is None), (r, f)
+    if r is None:
+        return
+    assert len(f) == len(r)
+    for b, (ev_r, ev_f) in enumerate(zip(r, f, strict=True)):
+        assert list(ev_f) == list(ev_r), f"events of trial {b}: {ev_r} vs {ev_f}"
+
+
+def assert_detector_equivalent(
+    r: DetectorRecord | None, f: DetectorRecord | None, tol: float
+) -> None:
+    """Two detector records agree, field by field: every test's d², threshold and normalised
+    statistic to ``tol`` relative, its alarms exactly; the detector's alarm exactly; the
+    streamed summary (counts exact, maxima to ``tol``); the events and their count exactly."""
+    assert (r is None) == (f is None), (r, f)
+    if r is None:
+        return
+    assert sorted(f.tests) == sorted(r.tests), (sorted(r.tests), sorted(f.tests))
+    for name, rt in r.tests.items():
+        ft = f.tests[name]
+        assert_close(f"d2_{name} (relative)", rt.d2, ft.d2, tol, relative=True)
+        assert_close(f"threshold_{name} (relative)", rt.threshold, ft.threshold, tol, relative=True)
+        assert_close(f"norm_{name} (relative)", rt.normalized, ft.normalized, tol, relative=True)
+        assert_alarms_equal(f"alarm_{name}", rt.alarm, ft.alarm)
+    assert (r.alarm is None) == (f.alarm is None)
+    if r.alarm is not None:
+        assert_alarms_equal("alarm", r.alarm, f.alarm)
+    assert (r.summary is None) == (f.summary is None)
+    if r.summary is not None:  # the streamed run summary: counts exact, maxima close
+        assert_stream_equal(r.summary, f.summary, tol)
+    assert_events_equal(r.events, f.events)
+    assert (r.event_count is None) == (f.event_count is None)
+    if r.event_count is not None:
+        np.testing.assert_array_equal(f.event_count, r.event_count, err_msg="event_count")
+
+
+def assert_monitor_equivalent(r: MonitorRecord | None, f: MonitorRecord | None) -> None:
+    """The calibration residuals of ``fdi_mode = "monitor"``: max |Δ| ≤ ABS_TOL."""
+    assert (r is None) == (f is None), (r, f)
+    if r is None:
+        return
+    assert_close("residual_c", r.controller, f.controller, ABS_TOL)
+    assert_close("residual_p", r.proprioceptive, f.proprioceptive, ABS_TOL)
+    assert (r.visual is None) == (f.visual is None)
+    if r.visual is not None:
+        assert_close("residual_v", r.visual, f.visual, ABS_TOL)
+
+
 def assert_equivalent(
     ref: SimulationResult,
     fast: SimulationResult,
@@ -117,25 +177,57 @@ def assert_equivalent(
     for name in ABSOLUTE:
         assert_close(name, getattr(ref, name), getattr(fast, name), ABS_TOL)
     assert_close("u (relative)", ref.u, fast.u, u_tol, relative=True)
-    assert sorted(fast.extra) == sorted(ref.extra), (sorted(ref.extra), sorted(fast.extra))
-    for key, r in ref.extra.items():
-        f = fast.extra[key]
-        if key == "events":
-            assert len(f) == len(r)
-            for b, (ev_r, ev_f) in enumerate(zip(r, f, strict=True)):
-                assert list(ev_f) == list(ev_r), f"events of trial {b}: {ev_r} vs {ev_f}"
-        elif key.startswith("alarm"):
-            assert r.dtype == bool and f.dtype == bool, (key, r.dtype, f.dtype)
-            assert r.shape == f.shape, (key, r.shape, f.shape)
-            if not np.array_equal(r, f):
-                where = tuple(int(i) for i in np.argwhere(r != f)[0])
-                raise AssertionError(f"{key}: alarms differ, first at (trial, step) {where}")
-        elif key == "fdi_stream":  # the streamed run summary: counts exact, maxima close
-            assert_stream_equal(r, f, stat_tol)
-        elif key.startswith("residual"):  # monitor mode: the calibration residuals
-            assert_close(key, r, f, ABS_TOL)
-        else:  # d2_*, threshold_*, norm_*
-            assert_close(f"{key} (relative)", r, f, stat_tol, relative=True)
+    assert_detector_equivalent(ref.detector, fast.detector, stat_tol)
+    assert_monitor_equivalent(ref.monitor, fast.monitor)
+
+
+def assert_same_records(a: SimulationResult, b: SimulationResult) -> None:
+    """Two runs' detector and monitor records are identical (bit for bit)."""
+    assert (a.monitor is None) == (b.monitor is None)
+    if a.monitor is not None:
+        for name in ("controller", "proprioceptive", "visual"):
+            np.testing.assert_array_equal(getattr(b.monitor, name), getattr(a.monitor, name))
+    da, db = a.detector, b.detector
+    assert (da is None) == (db is None)
+    if da is None:
+        return
+    assert sorted(db.tests) == sorted(da.tests)
+    for name, t in da.tests.items():
+        for field in ("d2", "threshold", "normalized", "alarm"):
+            np.testing.assert_array_equal(
+                getattr(db.tests[name], field), getattr(t, field), err_msg=f"{field}_{name}"
+            )
+    np.testing.assert_array_equal(db.alarm, da.alarm, err_msg="alarm")
+    assert (da.summary is None) == (db.summary is None)
+    if da.summary is not None:
+        np.testing.assert_array_equal(db.summary.values, da.summary.values)
+    assert db.events == da.events
+    np.testing.assert_array_equal(db.event_count, da.event_count, err_msg="event_count")
+
+
+def summary_of_steps(
+    det: DetectorRecord, levels: dict[str, float], split: int, sweep
+) -> StreamSummary:
+    """The run summary folded from a detector's per-step record (each test's alarm level
+    ``levels``), as the reference path does."""
+    B, K = det.alarm.shape
+    normalized = np.full((B, 3, K), np.nan)
+    test_alarm = np.zeros((B, 3, K), dtype=bool)
+    lv, active = np.ones(3), np.zeros(3, dtype=bool)
+    for name, t in det.tests.items():
+        i = TESTS.index(name)
+        normalized[:, i], test_alarm[:, i] = t.normalized, t.alarm
+        lv[i], active[i] = levels[name], True
+    return streaming.summary_from_steps(
+        normalized,
+        test_alarm,
+        det.alarm,
+        lv,
+        active,
+        split,
+        np.asarray(sweep, dtype=float),
+        tuple(det.tests),
+    )
 
 
 def run_both(
@@ -435,7 +527,8 @@ SEEDS_FDI = [1, 2]
 @pytest.mark.parametrize("fault", list(FDI_FAULTS))
 def test_fdi_monitor_mode_matches_reference(fault):
     ref, _ = run_both(fdi_setup("time_varying", faults=FDI_FAULTS[fault]), SEEDS_FDI, "monitor")
-    assert {"residual_p", "residual_v", "residual_c"} <= set(ref.extra)
+    assert ref.monitor is not None and ref.monitor.visual is not None  # C, P and V residuals
+    assert ref.detector is None
 
 
 _COMBOS = list(
@@ -461,7 +554,7 @@ def test_fdi_test_mode_matches_reference(moments, form, run_level, fault):
     setup = fdi_setup(moments, {"threshold_form": form, "run_level": run_level}, FDI_FAULTS[fault])
     _level_check(setup, run_level)
     ref, _ = run_both(setup, SEEDS_FDI, "test")
-    assert "events" not in ref.extra
+    assert ref.detector.events is None and ref.detector.event_count is None
 
 
 @pytest.mark.parametrize(
@@ -487,7 +580,7 @@ def test_fdi_on_mode_matches_reference(moments, form, run_level, recovery, fault
 def test_fdi_faults_and_recoveries_match_reference(fault, recovery):
     setup = fdi_setup("time_varying", {"recovery": recovery}, FDI_FAULTS[fault])
     ref, _ = run_both(setup, SEEDS_FDI, "on")
-    events = ref.extra["events"]
+    events = ref.detector.events
     if fault == "encoder_freeze":  # the comparison must have isolations and recoveries in it
         assert all(any(e[1:] == (0, 0) for e in ev) for ev in events), list(events)
         if recovery != "none":
@@ -526,7 +619,8 @@ def test_fdi_variants_match_reference(variant, fault, fdi):
 def test_fdi_off_on_a_calibrated_setup_records_no_fdi():
     setup = fdi_setup("time_varying", faults=FDI_FAULTS["encoder_freeze"])
     ref, fast = run_both(setup, SEEDS_FDI, "off")
-    assert ref.extra == {} and fast.extra == {}
+    assert ref.detector is None and fast.detector is None
+    assert ref.monitor is None and fast.monitor is None
 
 
 STATIC_SPE = {
@@ -552,8 +646,8 @@ def test_fdi_static_spe_on_aic_matches_reference(fdi_mode, recovery):
     assert setup.fdi is not None and not setup.fdi.tests
     ref, _ = run_both(setup, SEEDS_FDI, fdi_mode)
     if fdi_mode == "on":
-        assert all(len(ev) > 0 for ev in ref.extra["events"])
-        assert ref.extra["alarm"].any()
+        assert all(len(ev) > 0 for ev in ref.detector.events)
+        assert ref.detector.alarm.any()
 
 
 # -- record, workers ------------------------------------------------------------------------
@@ -584,14 +678,17 @@ def test_record_subset_returns_only_the_requested_arrays(record):
                 assert_close(name, r, f, ABS_TOL)
         else:
             assert r.size == 0 and f.size == 0, (name, r.shape, f.shape)
-    assert sorted(fast.extra) == sorted(ref.extra) == sorted(full.extra)
-    for key, value in full.extra.items():
-        if key == "events":
-            assert list(fast.extra[key]) == list(value) == list(ref.extra[key])
-        elif key == "fdi_stream":
-            np.testing.assert_array_equal(fast.extra[key].values, value.values)
-        else:
-            np.testing.assert_array_equal(fast.extra[key], value, err_msg=key)
+    # the detector's record does not depend on what is recorded
+    assert sorted(fast.detector.tests) == sorted(ref.detector.tests) == sorted(full.detector.tests)
+    assert (ref.monitor, fast.monitor, full.monitor) == (None, None, None)
+    for field in ("alarm", "summary", "events", "event_count"):
+        kept = {
+            name: getattr(r.detector, field) is not None
+            for name, r in (("reference", ref), ("fast", fast), ("full", full))
+        }
+        assert len(set(kept.values())) == 1, (field, kept)
+    assert_same_records(full, fast)
+    assert fast.detector.events == full.detector.events == ref.detector.events
 
 
 def test_record_nothing_in_monitor_mode_keeps_the_residuals():
@@ -608,14 +705,7 @@ def test_two_workers_give_bit_identical_results():
     two = run_batch_fast(setup, seeds, workers=2)
     for name in (*TRAJECTORY, "goal", "t"):
         np.testing.assert_array_equal(getattr(two, name), getattr(one, name), err_msg=name)
-    assert sorted(two.extra) == sorted(one.extra)
-    for key, value in one.extra.items():
-        if key == "events":
-            assert list(two.extra[key]) == list(value)
-        elif key == "fdi_stream":
-            np.testing.assert_array_equal(two.extra[key].values, value.values)
-        else:
-            np.testing.assert_array_equal(two.extra[key], value, err_msg=key)
+    assert_same_records(one, two)
     assert two.seeds == one.seeds
 
 
@@ -648,7 +738,7 @@ def test_paper_encoder_fault_full_length_matches_reference(paper_encoder_fault_s
     ref = run_batch(setup, seeds)
     fast = run_batch_fast(setup, seeds, workers=1)
     assert_equivalent(ref, fast, u_tol=GP_RUN_U_TOL, stat_tol=GP_RUN_STAT_TOL)
-    events = ref.extra["events"]
+    events = ref.detector.events
     k_fault = setup.scenario.step_of(8.0)
     assert all(any(e[0] >= k_fault and e[1:] == (0, 0) for e in ev) for ev in events), list(events)
     # before the first isolation nothing is excluded: the reference's controller test on
@@ -660,7 +750,7 @@ def test_paper_encoder_fault_full_length_matches_reference(paper_encoder_fault_s
     assert_close(
         "d2_controller on the same residual (relative)",
         d2,
-        fast.extra["d2_controller"][:, :k_first],
+        fast.detector.tests["controller"].d2[:, :k_first],
         1e-12,
         relative=True,
     )
@@ -693,22 +783,22 @@ def test_streamed_summary_equals_the_per_step_record(fault):
     setup = fdi_setup("time_varying", faults=FDI_FAULTS[fault])
     full = run_batch_fast(setup, SEEDS_FDI, workers=1)
     lean = run_batch_fast(setup, SEEDS_FDI, workers=1, record=(), fdi_steps=False)
-    assert not any(k.startswith(("alarm", "d2_", "norm_")) for k in lean.extra)
-    summary = lean.extra["fdi_stream"]
-    np.testing.assert_array_equal(summary.values, full.extra["fdi_stream"].values)
-    again = streaming.summary_from_steps(
-        full.extra, streaming.test_levels(setup.fdi), summary.split, summary.sweep
+    assert lean.detector.tests == {} and lean.detector.alarm is None  # no per-step record
+    summary = lean.detector.summary
+    np.testing.assert_array_equal(summary.values, full.detector.summary.values)
+    again = summary_of_steps(
+        full.detector, streaming.test_levels(setup.fdi), summary.split, summary.sweep
     )
     assert_stream_equal(again, summary, 1e-15)
     # the columns mean what they say, counted here from the per-step arrays
-    alarm, split = full.extra["alarm"], summary.split
+    alarm, split = full.detector.alarm, summary.split
     assert 0 < split < setup.n_steps
     for b in range(len(SEEDS_FDI)):
         hits = np.flatnonzero(alarm[b])
         post = hits[hits >= split]
         assert summary.first_alarm(post=True)[b] == (post[0] if post.size else -1)
         assert summary.alarm_steps()[b] == np.count_nonzero(alarm[b, :split])
-        norm = full.extra["norm_controller"][b, :split]
+        norm = full.detector.tests["controller"].normalized[b, :split]
         counts = summary.sweep_counts("controller")[b]
         assert list(counts) == [np.count_nonzero(norm > s) for s in summary.sweep]
 
@@ -723,11 +813,9 @@ def test_segments_do_not_change_the_run(monkeypatch):
     pieces = run_batch_fast(setup, SEEDS_FDI, workers=1)
     for name in TRAJECTORY:
         np.testing.assert_array_equal(getattr(pieces, name), getattr(whole, name), err_msg=name)
-    np.testing.assert_array_equal(pieces.extra["alarm"], whole.extra["alarm"])
-    np.testing.assert_array_equal(
-        pieces.extra["fdi_stream"].values, whole.extra["fdi_stream"].values
-    )
-    assert list(pieces.extra["events"]) == list(whole.extra["events"])
+    np.testing.assert_array_equal(pieces.detector.alarm, whole.detector.alarm)
+    np.testing.assert_array_equal(pieces.detector.summary.values, whole.detector.summary.values)
+    assert pieces.detector.events == whole.detector.events
 
 
 def test_memory_is_flat_in_run_length():

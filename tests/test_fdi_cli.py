@@ -123,6 +123,6 @@ def test_static_spe_baseline_alarms_when_quadratic_spe_exceeds_psi():
     s = s.updated(data)
     r = run_batch(build_run(s), [1]).trial(0)
     spe_v = np.nansum(r.residual[:, 4:] ** 2, axis=1)
-    np.testing.assert_array_equal(r.extra["alarm"], spe_v > psi)
+    np.testing.assert_array_equal(r.detector.alarm, spe_v > psi)
     k_change = s.step_of(5.0)
-    assert r.extra["alarm"][k_change : k_change + 500].any()  # fires at the goal change
+    assert r.detector.alarm[k_change : k_change + 500].any()  # fires at the goal change

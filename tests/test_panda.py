@@ -19,6 +19,7 @@ from ftaic.fast.chain import (  # noqa: E402
     chain_rnea_into,
     pack_chain,
 )
+from ftaic.fast.workspace import chain_work  # noqa: E402
 from ftaic.gp import GPCameraModel  # noqa: E402
 from ftaic.robots import make_robot  # noqa: E402
 from ftaic.robots.pinocchio_robot import PinocchioRobot, panda  # noqa: E402
@@ -54,21 +55,21 @@ def test_compiled_chain_equals_pinocchio(compensated):
     import pinocchio as pin
 
     robot = panda(gravity_compensation=compensated)
-    model, data = robot._model, robot._model.createData()
-    rp = pack_chain(robot)
+    model, data = robot.pinocchio_model, robot.pinocchio_model.createData()
+    rp, work = pack_chain(robot), chain_work(robot.n)
     errs = dict.fromkeys(("rnea", "M", "fd", "G", "p", "J"), 0.0)
     tau, M, ddq_c, g = np.empty(7), np.empty((7, 7)), np.empty(7), np.empty(7)
     p, J = np.empty(3), np.empty((3, 7))
     for q, dq, ddq, u in zip(*random_states(robot, 200, 1), strict=True):
-        chain_rnea_into(rp, q, dq, ddq, True, tau)
+        chain_rnea_into(rp, work, q, dq, ddq, True, tau)
         errs["rnea"] = max(errs["rnea"], rel_err(tau, pin.rnea(model, data, q, dq, ddq)))
-        chain_mass_matrix_into(rp, q, M)
+        chain_mass_matrix_into(rp, work, q, M)
         errs["M"] = max(errs["M"], rel_err(M, robot.mass_matrix(q)))
-        chain_forward_dynamics_into(rp, q, dq, u, ddq_c)
+        chain_forward_dynamics_into(rp, work, q, dq, u, ddq_c)
         errs["fd"] = max(errs["fd"], rel_err(ddq_c, robot.forward_dynamics(q, dq, u)))
-        chain_gravity_into(rp, q, g)
+        chain_gravity_into(rp, work, q, g)
         errs["G"] = max(errs["G"], rel_err(g, robot.gravity_torque(q)))
-        chain_end_effector_into(rp, q, True, p, J)
+        chain_end_effector_into(rp, work, q, True, p, J)
         errs["p"] = max(errs["p"], rel_err(p, robot.end_effector_position(q)))
         errs["J"] = max(errs["J"], rel_err(J, robot.end_effector_jacobian(q)))
     print(f"compiled chain vs Pinocchio (compensated={compensated}):", errs)
@@ -77,16 +78,16 @@ def test_compiled_chain_equals_pinocchio(compensated):
 
 def test_compiled_jacobian_equals_finite_differences():
     robot = panda()
-    rp = pack_chain(robot)
+    rp, work = pack_chain(robot), chain_work(robot.n)
     p, J = np.empty(3), np.empty((3, 7))
 
     def fk(q):
         out = np.empty(3)
-        chain_end_effector_into(rp, q, False, out, J)
+        chain_end_effector_into(rp, work, q, False, out, J)
         return out
 
     for q in random_states(robot, 20, 2)[0]:
-        chain_end_effector_into(rp, q, True, p, J)
+        chain_end_effector_into(rp, work, q, True, p, J)
         assert np.max(np.abs(J - central_difference(fk, q, 1e-6))) <= 1e-8
 
 
@@ -161,7 +162,7 @@ def test_fast_path_matches_reference_on_the_panda(which, integrator):
 def test_fast_path_matches_reference_with_the_gp_and_detection_on_the_panda():
     """The 7-D GP camera model (64 points), calibrated detector, isolation and recovery: the
     encoder freeze is isolated on both paths at the same step."""
-    from ftaic.diagnosis.calibration import calibrate
+    from ftaic.calibration import calibrate
 
     s = short_panda(
         "encoder_fault",
@@ -173,7 +174,7 @@ def test_fast_path_matches_reference_with_the_gp_and_detection_on_the_panda():
     cal, _ = calibrate(s, runs=20, threshold_runs=0, workers=1)
     setup = build_run(s).with_calibration(cal)
     ref, _ = run_both(setup, [1, 2], fdi_mode="on")
-    assert all(any(e[1:] == (0, 1) for e in ev) for ev in ref.extra["events"])
+    assert all(any(e[1:] == (0, 1) for e in ev) for ev in ref.detector.events)
 
 
 def test_panda_scenario_with_two_joints_is_one_clear_line(tmp_path):

@@ -18,9 +18,9 @@ import ftaic
 PUBLIC = {
     "load_scenario": "ftaic.scenario",
     "Scenario": "ftaic.scenario",
-    "simulate": "ftaic.sim.closed_loop",
-    "simulate_batch": "ftaic.sim.closed_loop",
-    "calibrate": "ftaic.diagnosis.calibration",
+    "simulate": "ftaic.simulation",
+    "simulate_batch": "ftaic.simulation",
+    "calibrate": "ftaic.calibration",
     "SimulationResult": "ftaic.sim.result",
     "UAICStepper": "ftaic.control",
 }
@@ -96,8 +96,8 @@ def test_import_ftaic_is_cheap():
 
 
 def test_the_old_paths_still_work():
+    from ftaic.calibration import calibrate
     from ftaic.control import UAIC, UAICStepper
-    from ftaic.diagnosis.calibration import calibrate
     from ftaic.scenario import Scenario, load_scenario
     from ftaic.sim.closed_loop import simulate, simulate_batch
     from ftaic.sim.result import SimulationResult

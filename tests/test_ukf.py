@@ -13,7 +13,9 @@ import pytest
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from ftaic.baselines.ukf import UKF, UKFSettings, nis_threshold
-from ftaic.fast import ukf_kernels as uk
+from ftaic.fast import ukf as uk
+from ftaic.fast.layouts import UKFModel
+from ftaic.fast.workspace import ukf_work
 from ftaic.robots.integrators import euler_step
 from ftaic.robots.planar2dof import Planar2DOF
 from ftaic.scenario import PID, Camera, Encoder, RobotSection, Simulation, Velocity
@@ -188,7 +190,8 @@ def test_block_nis_and_no_camera_model(robot, camera):
 
 class KernelUKF:
     """The numba kernels driven as the closed-loop caller will: f and h at the sigma points
-    are evaluated by the caller (here the NumPy class's own ``transition`` and ``measure``)."""
+    are evaluated by the caller (here the NumPy class's own ``transition`` and ``measure``)
+    into the UKF's work space (:class:`~ftaic.fast.workspace.UKFWork`)."""
 
     def __init__(self, ref: UKF):
         nx, nz = ref.nx, ref.nz
@@ -196,28 +199,32 @@ class KernelUKF:
         self.ref = ref
         self.wm, self.wc = np.empty(2 * nx + 1), np.empty(2 * nx + 1)
         self.lam = uk.weights(nx, s.alpha, s.beta, s.kappa, self.wm, self.wc)
-        self.q_diag = s.process_noise_diag(ref.n)
-        self.r_diag = s.measurement_noise_diag(ref.n, ref.m)
-        self.X, self.L = np.empty((2 * nx + 1, nx)), np.empty((nx, nx))
-        self.nu, self.bnis = np.empty(nz), np.empty(3)
-        self.bdof = np.empty(3, dtype=np.int64)
-        self.work = uk.correct_workspace(nx, nz)
+        thresholds = np.array([nis_threshold(d, 0.05) for d in range(nz + 1)])
+        self.model = UKFModel(
+            self.wm,
+            self.wc,
+            self.lam,
+            s.process_noise_diag(ref.n),
+            s.measurement_noise_diag(ref.n, ref.m),
+            thresholds,
+        )
+        self.work = ukf_work(ref.n, nz)
 
     def predict(self, x, P, u):
         """In place on (x, P)."""
-        assert uk.sigma_points_into(x, P, self.lam, self.X, self.L)
-        Y = self.ref.transition(self.X, u)
-        uk.unscented_mean_cov_into(Y, self.wm, self.wc, self.q_diag, x, P)
+        w = self.work
+        assert uk.sigma_points_into(x, P, self.lam, w.X, w.L_x)
+        Y = self.ref.transition(w.X, u)
+        uk.unscented_mean_cov_into(Y, self.model.Wm, self.model.Wc, self.model.q_diag, x, P)
 
     def update(self, x, P, y, mask) -> float:
-        """In place on (x, P); returns the NIS (ν, block NIS/dof, S in the buffers)."""
-        assert uk.sigma_points_into(x, P, self.lam, self.X, self.L)
-        np.testing.assert_allclose(self.X, self.ref.sigma_points(x, P), rtol=1e-15, atol=1e-15)
-        Z = self.ref.measure(self.X)
-        return uk.ukf_correct_into(
-            x, P, self.X, Z, y, mask, self.wm, self.wc, self.r_diag, x, P,
-            self.nu, self.bnis, self.bdof, *self.work,
-        )  # fmt: skip
+        """In place on (x, P); returns the NIS (ν, block NIS/dof, S in the work space)."""
+        w = self.work
+        assert uk.sigma_points_into(x, P, self.lam, w.X, w.L_x)
+        np.testing.assert_allclose(w.X, self.ref.sigma_points(x, P), rtol=1e-15, atol=1e-15)
+        w.Z[...] = self.ref.measure(w.X)
+        w.used[...] = mask
+        return uk.ukf_correct_into(self.model, w, x, P, y)
 
 
 #: a free-running kernel-only filter drifts from the NumPy one by accumulated round-off: P is
@@ -255,17 +262,19 @@ def test_numba_twins_equal_the_numpy_ukf(robot, camera):
         inn = ref.update(y, mask)
         nis = kern.update(x, P, y, mask)
         assert_belief_close(x, P, ref.x, ref.P, 1e-12)
-        np.testing.assert_array_equal(kern.bdof, inn.block_dof)
-        np.testing.assert_array_equal(np.isnan(kern.nu), np.isnan(inn.nu))
+        np.testing.assert_array_equal(kern.work.block_dof, inn.block_dof)
+        np.testing.assert_array_equal(np.isnan(kern.work.nu), np.isnan(inn.nu))
         if inn.dof:
             # ν = y − ẑ cancels digits: compare it on the scale of its std. dev. √S_rr
             sd_nu = np.sqrt(np.diag(inn.S))
-            assert np.all(np.abs(kern.nu[inn.used] - inn.nu[inn.used]) <= 1e-12 * sd_nu)
-            assert_cov_close(kern.work[2][: inn.dof, : inn.dof], inn.S, 1e-12)
+            assert np.all(np.abs(kern.work.nu[inn.used] - inn.nu[inn.used]) <= 1e-12 * sd_nu)
+            assert_cov_close(kern.work.S[: inn.dof, : inn.dof], inn.S, 1e-12)
             worst_nis = max(worst_nis, abs(nis - inn.nis) / inn.nis)
         # NIS are χ²-scaled (O(1)): 1e-12 relative, or absolute for a near-zero one
         np.testing.assert_allclose(nis, inn.nis, rtol=1e-12, atol=1e-12, equal_nan=True)
-        np.testing.assert_allclose(kern.bnis, inn.block_nis, rtol=1e-12, atol=1e-12, equal_nan=True)
+        np.testing.assert_allclose(
+            kern.work.block_nis, inn.block_nis, rtol=1e-12, atol=1e-12, equal_nan=True
+        )
         worst_step = max(worst_step, scaled(P, ref.P))
         kern.update(x_free, P_free, y, mask)
         assert_belief_close(x_free, P_free, ref.x, ref.P, FREE_RTOL)
@@ -283,7 +292,7 @@ def test_numba_twins_equal_the_numpy_ukf(robot, camera):
         f"{worst_step:.1e}, NIS rel. {worst_nis:.1e}; free-running {worst_free:.1e}, "
         f"max |Δx| {np.max(np.abs(x_free - ref.x)):.1e}"
     )
-    assert not uk.sigma_points_into(x, -P, kern.lam, kern.X, kern.L)  # not positive definite
+    assert not uk.sigma_points_into(x, -P, kern.lam, kern.work.X, kern.work.L_x)  # not PD
 
 
 def test_numba_kernels_do_not_allocate():
@@ -293,37 +302,34 @@ def test_numba_kernels_do_not_allocate():
         import numpy as np
         from numba import njit
         from numba.core.runtime import rtsys
-        from ftaic.fast import ukf_kernels as uk
+        from ftaic.fast import ukf as uk
+        from ftaic.fast.layouts import UKFModel
+        from ftaic.fast.workspace import ukf_work
 
         nx, nz, ns = 4, 6, 9
         wm, wc = np.empty(ns), np.empty(ns)
         lam = uk.weights(nx, 1.0, 2.0, 0.0, wm, wc)
+        model = UKFModel(wm, wc, lam, np.full(nx, 1e-8), np.full(nz, 1e-6), np.full(nz + 1, 12.6))
         x, P = np.array([0.1, 0.2, 0.0, 0.0]), np.eye(nx) * 1e-6
-        X, L, Y = np.empty((ns, nx)), np.empty((nx, nx)), np.empty((ns, nx))
-        Z, y = np.empty((ns, nz)), np.full(nz, 0.1)
-        used = np.ones(nz, dtype=np.bool_)
-        nu, bnis, bdof = np.empty(nz), np.empty(3), np.empty(3, dtype=np.int64)
-        work = uk.correct_workspace(nx, nz)
-        qd, rd = np.full(nx, 1e-8), np.full(nz, 1e-6)
+        y = np.full(nz, 0.1)
+        work = ukf_work(nx // 2, nz)
+        work.used[:] = True
 
         @njit
-        def steps(count, x, P, X, L, Y, Z, y, used, nu, bnis, bdof, work):
+        def steps(count, model, work, x, P, y):
             # a closed-loop caller: compiled, so no boxing of the arguments either
             for _ in range(count):
-                uk.sigma_points_into(x, P, lam, X, L)
-                Y[:] = X
-                uk.unscented_mean_cov_into(Y, wm, wc, qd, x, P)
-                uk.sigma_points_into(x, P, lam, X, L)
-                Z[:, :nx] = X
-                Z[:, nx:] = X[:, :2]
-                uk.ukf_correct_into(
-                    x, P, X, Z, y, used, wm, wc, rd, x, P, nu, bnis, bdof,
-                    work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7],
-                )
+                uk.sigma_points_into(x, P, model.lam, work.X, work.L_x)
+                work.Y[:] = work.X
+                uk.unscented_mean_cov_into(work.Y, model.Wm, model.Wc, model.q_diag, x, P)
+                uk.sigma_points_into(x, P, model.lam, work.X, work.L_x)
+                work.Z[:, :nx] = work.X
+                work.Z[:, nx:] = work.X[:, :2]
+                uk.ukf_correct_into(model, work, x, P, y)
 
         def allocations(count):
             before = rtsys.get_allocation_stats().alloc
-            steps(count, x, P, X, L, Y, Z, y, used, nu, bnis, bdof, work)
+            steps(count, model, work, x, P, y)
             return rtsys.get_allocation_stats().alloc - before
 
         allocations(1)  # compile

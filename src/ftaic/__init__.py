@@ -27,10 +27,10 @@ from ftaic.errors import ConfigError, FtaicError, NotCalibratedError, NumericalE
 _LAZY: dict[str, str] = {
     "Scenario": "ftaic.scenario",
     "load_scenario": "ftaic.scenario",
-    "simulate": "ftaic.sim.closed_loop",
-    "simulate_batch": "ftaic.sim.closed_loop",
+    "simulate": "ftaic.simulation",
+    "simulate_batch": "ftaic.simulation",
     "SimulationResult": "ftaic.sim.result",
-    "calibrate": "ftaic.diagnosis.calibration",
+    "calibrate": "ftaic.calibration",
     "UAICStepper": "ftaic.control",
 }
 

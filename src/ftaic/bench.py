@@ -82,11 +82,8 @@ def _best_of(repeats: int, fn) -> float:
 def bench(
     scenario_path: str, batches: tuple[int, ...] = (1, 10, 100, 1000), progress=None
 ) -> dict[str, Any]:
-    from ftaic.control import UAIC as StepUAIC
-    from ftaic.diagnosis.calibration import calibration_for
-    from ftaic.fast.driver import run_batch_fast, warm_up
+    from ftaic.calibration import calibration_for
     from ftaic.sim.build import build_run
-    from ftaic.sim.closed_loop import run_batch
 
     def say(text: str) -> None:
         if progress:
@@ -97,11 +94,55 @@ def bench(
     cal = calibration_for(s)
     setup = build_run(s).with_calibration(cal)
     K = setup.n_steps
+    cold, warm = _compile_times(scenario_path, say)
+    single = _single_runs(s, setup, cal, say)
+    rows = _batches(single.pop("table_setup"), batches, say)
+    say("step API")
+    step_us = _step_api_us(s)
+    panda = panda_bench(Path(scenario_path).parent / "panda_encoder_fault.toml", say)
+    ref, fast, fast_table = single["ref"], single["fast"], single["fast_table"]
+    return {
+        **panda,
+        "scenario": s.name,
+        "steps": K,
+        "reference_run_s": ref,
+        "reference_us_per_step": ref / K * 1e6,
+        "fast_run_s": fast,
+        "fast_us_per_step": fast / K * 1e6,
+        "speedup": ref / fast,
+        "fast_table_run_s": fast_table,
+        "speedup_table": ref / fast_table,
+        "fast_exact_gp_run_s": single["fast_exact"],
+        "gp_points": single["gp_points"],
+        "real_time_factor_fast": (K * s.simulation.dt) / fast,
+        "batches": rows,
+        "runs_per_min_all_cores": 60 * rows[-1]["runs_per_s"] if rows else None,
+        "compile_cold_s": cold,
+        "compile_warm_s": warm,
+        "step_api_us": step_us,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "machine": machine(),
+    }
+
+
+def _compile_times(scenario_path: str, say) -> tuple[float, float]:  # noqa: ANN001
+    """The compile time of the fast path in a fresh process, cold then warm numba cache."""
     with tempfile.TemporaryDirectory() as cache:
         say("compile, cold numba cache")
         cold = _compile_time(scenario_path, cache)
         say("compile, warm numba cache")
         warm = _compile_time(scenario_path, cache)
+    return cold, warm
+
+
+def _single_runs(s, setup, cal, say) -> dict[str, Any]:  # noqa: ANN001
+    """One run on each path (s): the reference, the fast path as the scenario says, the fast
+    path with the tabulated and the exact GP, no F, nothing recorded (best of 3); and the
+    tabulated set-up the batches reuse (``table_setup``)."""
+    from ftaic.fast.driver import run_batch_fast, warm_up
+    from ftaic.sim.build import build_run
+    from ftaic.sim.reference_loop import run_batch
+
     warm_up(setup)
     say("reference path, one 20 s run")
     t = time.perf_counter()
@@ -121,6 +162,20 @@ def bench(
     exact_s = s.updated({"sensors": {"camera": {"gp_evaluation": "exact"}}})
     exact_setup = build_run(exact_s, free_energy=False).with_calibration(cal)
     fast_exact = _best_of(3, lambda: lean(exact_setup))
+    return {
+        "ref": ref,
+        "fast": fast,
+        "fast_table": fast_table,
+        "fast_exact": fast_exact,
+        "gp_points": exact_setup.scenario.sensors.camera.gp_points,
+        "table_setup": table_setup,
+    }
+
+
+def _batches(table_setup, batches: tuple[int, ...], say) -> list[dict[str, Any]]:  # noqa: ANN001
+    """Runs per second of batches of B runs on all cores (tabulated GP, nothing recorded)."""
+    from ftaic.fast.driver import run_batch_fast
+
     cores = os.cpu_count() or 1
     rows = []
     for B in batches:
@@ -131,7 +186,13 @@ def bench(
             run_batch_fast(table_setup, seeds, workers=cores, record=(), fdi_steps=False)
         wall = time.perf_counter() - t
         rows.append({"B": B, "wall_s": wall, "runs_per_s": B / wall})
-    say("step API")
+    return rows
+
+
+def _step_api_us(s) -> float:  # noqa: ANN001
+    """µs per call of the step API (ftaic.control.UAIC), after 200 warm-up calls."""
+    from ftaic.control import UAIC as StepUAIC
+
     ctrl = StepUAIC.from_scenario(s)
     y = np.concatenate([s.robot.q0, s.robot.dq0, [0.5, -1.9]])
     goal = np.asarray(s.targets[0].q)
@@ -141,30 +202,7 @@ def bench(
     calls = 5000
     for _ in range(calls):
         ctrl.step(y, goal)
-    step_us = (time.perf_counter() - t) / calls * 1e6
-    panda = panda_bench(Path(scenario_path).parent / "panda_encoder_fault.toml", say)
-    return {
-        **panda,
-        "scenario": s.name,
-        "steps": K,
-        "reference_run_s": ref,
-        "reference_us_per_step": ref / K * 1e6,
-        "fast_run_s": fast,
-        "fast_us_per_step": fast / K * 1e6,
-        "speedup": ref / fast,
-        "fast_table_run_s": fast_table,
-        "speedup_table": ref / fast_table,
-        "fast_exact_gp_run_s": fast_exact,
-        "gp_points": exact_setup.scenario.sensors.camera.gp_points,
-        "real_time_factor_fast": (K * s.simulation.dt) / fast,
-        "batches": rows,
-        "runs_per_min_all_cores": 60 * rows[-1]["runs_per_s"] if rows else None,
-        "compile_cold_s": cold,
-        "compile_warm_s": warm,
-        "step_api_us": step_us,
-        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-        "machine": machine(),
-    }
+    return (time.perf_counter() - t) / calls * 1e6
 
 
 def panda_bench(path: Path, say) -> dict[str, Any]:  # noqa: ANN001 - a progress callback
@@ -177,11 +215,12 @@ def panda_bench(path: Path, say) -> dict[str, Any]:  # noqa: ANN001 - a progress
         return {"panda": "skipped: pip install 'ftaic[panda]'"}
     if not path.exists():
         return {"panda": f"skipped: no {path}"}
-    from ftaic.diagnosis.calibration import calibration_for
+    from ftaic.calibration import calibration_for
     from ftaic.fast.chain import pack_chain, repeat_forward_dynamics
     from ftaic.fast.driver import run_batch_fast, warm_up
+    from ftaic.fast.workspace import chain_work
     from ftaic.sim.build import build_run
-    from ftaic.sim.closed_loop import run_batch
+    from ftaic.sim.reference_loop import run_batch
 
     s = load_scenario(path)
     say("Panda: calibration (cached after the first time)")
@@ -202,13 +241,16 @@ def panda_bench(path: Path, say) -> dict[str, Any]:  # noqa: ANN001 - a progress
 
     robot = setup.robot
     assert isinstance(robot, PinocchioRobot)
-    rp = pack_chain(robot)
+    chain, work = pack_chain(robot), chain_work(robot.n)
     q, dq, u = np.asarray(s.robot.q0), np.full(robot.n, 0.3), np.full(robot.n, 1.0)
     ddq = np.empty(robot.n)
-    repeat_forward_dynamics(rp, q, dq, u, ddq, 10)
+    repeat_forward_dynamics(chain, work, q, dq, u, ddq, 10)
     calls = 100_000
-    compiled = _best_of(3, lambda: repeat_forward_dynamics(rp, q, dq, u, ddq, calls)) / calls
-    model, data = robot._model, robot._model.createData()
+    compiled = (
+        _best_of(3, lambda: repeat_forward_dynamics(chain, work, q, dq, u, ddq, calls)) / calls
+    )
+    model = robot.pinocchio_model
+    data = model.createData()
     python_calls = 20_000
     tau = u - np.asarray(model.damping) * dq
 

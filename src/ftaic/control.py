@@ -3,9 +3,9 @@
 >>> ctrl = UAICStepper.from_scenario("scenarios/paper_healthy.toml")   # doctest: +SKIP
 >>> u = ctrl.step(reading, goal)                                        # doctest: +SKIP
 
-Built on the compiled fast path's pieces (:func:`ftaic.fast.kernels.uaic_step`); the
-pure, batched reference controller is :class:`ftaic.inference.UAIC`. ``UAIC`` here is the
-step object's old name, kept as an alias.
+Built on the compiled loop's own step (:func:`ftaic.fast.loop.step_kernel`, steps 2–5 of
+the closed loop's step); the pure, batched reference controller is
+:class:`ftaic.inference.UAIC`. ``UAIC`` here is the step object's old name, kept as an alias.
 
 Everything the compiled step reads is checked in Python first, because the compiled code
 does not check shapes: a reading of the wrong length used to give torques of −4e261 and then
@@ -19,9 +19,11 @@ import math
 from pathlib import Path
 from typing import Any, Self
 
+import numba
 import numpy as np
 
 from ftaic.errors import ConfigError
+from ftaic.fast.loop import STEP_BAD_GOAL, STEP_BAD_PRECISION, STEP_OK
 from ftaic.inference import UAIC as ReferenceUAIC
 from ftaic.robots.base import Array
 from ftaic.scenario import Scenario, load_scenario
@@ -46,6 +48,9 @@ def _vector_into(out: np.ndarray, name: str, value: Any, what: str) -> None:
     """Check that ``value`` is a 1-D array of real numbers of ``out``'s length and copy it
     into ``out`` as float64; else ValueError naming ``name``, the expected shape and ``what``
     it holds, and what was received. (Kept lean: it runs twice in every step.)"""
+    if type(value) is np.ndarray and value.shape == out.shape and value.dtype.kind == "f":
+        out[...] = value  # the usual case: a float array of the right length
+        return
     try:
         arr = np.asarray(value)
     except (ValueError, TypeError, OverflowError, RecursionError) as err:
@@ -94,35 +99,43 @@ class UAICStepper:
     """
 
     def __init__(self, setup) -> None:  # noqa: ANN001 - a ftaic.sim.build.RunSetup
-        from ftaic.fast.driver import _pack, supported
-        from ftaic.fast.kernels import uaic_step
+        from ftaic.diagnosis.streaming import STREAM_SWEEP
+        from ftaic.fast.driver import batch_outputs, initial_state, supported
+        from ftaic.fast.loop import new_workspace, step_kernel
+        from ftaic.fast.pack import pack_model
 
         if not isinstance(setup.controller, ReferenceUAIC):
             raise ConfigError("controller.type: the step API runs the u-AIC; set type = 'uaic'")
         reason = supported(setup)
         if reason is not None:
             raise ConfigError(f"step API: {reason}")
-        packed = _pack(setup, "off")
-        self._ci, self._cf, self._rp, self._gp = packed[0], packed[1], packed[2], packed[3]
-        self._ctrl = packed[7]
-        self._kernel = uaic_step
+        sweep = np.asarray(STREAM_SWEEP)
+        self._model = pack_model(setup, "off", setup.n_steps, sweep)
         n, m = int(setup.robot.n), int(setup.robot.task_dim)
-        delay = int(setup.scenario.simulation.control_delay_steps)
-        self._n, self._m, self._delay = n, m, delay
+        self._n, self._m = n, m
         self._reading_what = f"[y_q, y_dq, y_v] for {n} joints and {m} camera coordinates"
-        # the state the compiled step updates in place, in one buffer so that a step that
-        # goes non-finite is undone with one copy; the views are C-contiguous float64, the
-        # types the kernel is compiled for, and private, so they cannot be replaced
-        self._state = np.zeros(4 * n + (delay + 1) * n)
-        self._saved = np.empty_like(self._state)
-        self._mu = self._state[: 2 * n]
-        self._mu_u = self._state[2 * n : 3 * n]
-        self._iota = self._state[3 * n : 4 * n]
-        self._u_hist = self._state[4 * n :].reshape(delay + 1, n)
-        self._prec = np.array(packed[8], dtype=np.float64)  # own C-contiguous copy
-        # the checked inputs, copied in as float64 (the kernel's types, no recompilation)
-        self._y = np.empty(2 * n + m)
-        self._goal = np.empty(n)
+        self._goal_what = f"joint angles for {n} joints"
+        # the state the compiled step updates in place: its float arrays are views of one
+        # buffer, so that a step that goes non-finite is undone with one copy; the arrays
+        # are C-contiguous float64, the types the kernel is compiled for, and private, so
+        # they cannot be replaced
+        self._state, self._buffer = _in_one_buffer(initial_state(setup, self._model, 1))
+        self._saved = np.empty_like(self._buffer)
+        ctrl = self._state.controller
+        self._mu, self._mu_u, self._iota = ctrl.mu[0], ctrl.mu_u[0], ctrl.iota[0]
+        self._u_hist, self._prec = ctrl.commands[0], ctrl.prec[0]
+        self._work = new_workspace(self._model)
+        self._out = batch_outputs(setup, 1, set(), False, "off", sweep.size)
+        # the checked inputs are copied into these (the kernel's types, no recompilation)
+        self._y, self._goal = self._work.sensor.y, np.empty(n)
+        self._k = np.int64(0)
+        args = (self._model, self._state, self._work, self._out, self._k, self._goal,
+                self._buffer, self._saved)  # fmt: skip
+        signature = tuple(numba.typeof(a) for a in args)
+        step_kernel.compile(signature)
+        # the compiled entry point itself: the dispatcher's type resolution of the nested
+        # layouts would cost more than the step
+        self._kernel = step_kernel.overloads[signature].entry_point
         s = setup.scenario
         self.reset(np.asarray(s.robot.q0, dtype=float), np.asarray(s.robot.dq0, dtype=float))
 
@@ -203,7 +216,9 @@ class UAICStepper:
         for name, v in (("q0", q), ("dq0", dq)):
             if not _all_finite(v):
                 raise ValueError(f"{name}: expected finite numbers, got {v.tolist()}")
-        self._state[:] = 0.0
+        prec = self._prec.copy()
+        self._buffer[:] = 0.0
+        self._prec[:] = prec
         self._mu[:n] = q
         self._mu[n:] = dq
 
@@ -229,32 +244,42 @@ class UAICStepper:
                     f"reading: its fields do not stack into {self._reading_what}: {err}"
                 ) from None
         _vector_into(self._y, "reading", reading, self._reading_what)
-        _vector_into(self._goal, "goal", goal, f"joint angles for {self._n} joints")
-        if not _all_finite(self._goal):
-            raise ValueError(f"goal: expected finite numbers, got {self._goal.tolist()}")
-        self._check_weights(self._prec)
-        self._saved[...] = self._state
-        u = self._kernel(
-            self._ci,
-            self._cf,
-            self._rp,
-            self._gp,
-            self._ctrl,
-            self._prec,
-            self._mu,
-            self._mu_u,
-            self._iota,
-            self._u_hist,
-            self._y,
-            self._goal,
+        _vector_into(self._goal, "goal", goal, self._goal_what)
+        status = self._kernel(self._model, self._state, self._work, self._out, self._k,
+                              self._goal, self._buffer, self._saved)  # fmt: skip
+        if status != STEP_OK:
+            raise self._refusal(status)
+        return self._mu_u.copy()
+
+    def _refusal(self, status: int) -> ValueError:
+        """The error of a step the compiled step refused (the state is as it was)."""
+        if status == STEP_BAD_GOAL:
+            return ValueError(f"goal: expected finite numbers, got {self._goal.tolist()}")
+        if status == STEP_BAD_PRECISION:
+            return ValueError(f"precision: expected finite weights >= 0, got {self._prec.tolist()}")
+        return ValueError(
+            f"step: the belief or the torque came out non-finite (u = {self._mu_u.tolist()}): "
+            "a reading, goal or precision far outside the arm's range? The step was undone"
         )
-        if not _all_finite(self._state):
-            self._state[...] = self._saved
-            raise ValueError(
-                f"step: the belief or the torque came out non-finite (u = {u.tolist()}): a "
-                "reading, goal or precision far outside the arm's range? The step was undone"
-            )
-        return u
+
+
+def _in_one_buffer(state):  # noqa: ANN001, ANN202 - a TrialState of (1, ...) arrays
+    """The same state with its float arrays moved into views of one buffer (the others, a
+    few ints and flags, stay as they are); returns (state, buffer)."""
+    leaves = [a for sub in state for a in sub if isinstance(a, np.ndarray) and a.dtype == float]
+    buffer = np.zeros(sum(a.size for a in leaves))
+    offset = 0
+
+    def moved(a):  # noqa: ANN001, ANN202
+        nonlocal offset
+        if not (isinstance(a, np.ndarray) and a.dtype == float):
+            return a
+        view = buffer[offset : offset + a.size].reshape(a.shape)
+        view[...] = a
+        offset += a.size
+        return view
+
+    return type(state)(*(type(sub)(*(moved(a) for a in sub)) for sub in state)), buffer
 
 
 #: the step object's old name (before it was renamed to tell it from ftaic.inference.UAIC)

@@ -1,12 +1,13 @@
 r"""Gaussian-process camera model g_v(μ_q) with closed-form Jacobian (paper §III-B,
 docs/conventions.md#gp-camera-model).
 
-Kernel, Eq. (13) of the paper, one squared-exponential ARD kernel shared by both outputs:
+Kernel (:meth:`GPCameraModel.kernel_vector`), one squared-exponential ARD kernel shared by
+both outputs:
 
 .. math:: k(a, b) = \sigma_f^2 \exp\!\big(-\tfrac12 (a-b)^\top \Theta (a-b)\big) + \sigma_n^2 \delta_{ab},
           \qquad \Theta = \mathrm{diag}(1/\ell^2)
 
-Prediction and Jacobian, Eq. (14):
+Prediction and Jacobian (:meth:`GPCameraModel.mean_and_jacobian`):
 
 .. math:: g_v(q_*) = k(q_*, Q)^\top \alpha, \qquad \alpha = K^{-1} Y,
           \qquad \frac{\partial g_v}{\partial q_*} = -\Theta \sum_i (q_* - q_i)\, k(q_*, q_i)\, \alpha_i^\top
@@ -107,7 +108,9 @@ class GPCameraModel:
         return int(self.alpha.shape[1])
 
     def kernel_vector(self, q: Array) -> Array:
-        """k(q*, Q) for q* of shape (..., n): shape (..., N).
+        r"""The squared-exponential ARD kernel between q* and the training inputs Q, Eq. (13):
+        :math:`k_i = \sigma_f^2 \exp(-\tfrac12 (q_* - q_i)^\top\Theta(q_* - q_i))`, for q* of
+        shape (..., n): shape (..., N) (the white noise is on the training diagonal only).
 
         The quadratic form is accumulated one input dimension at a time on contiguous
         (..., N) arrays: fast, and the same bits for a trial whatever its batch.
@@ -127,7 +130,7 @@ class GPCameraModel:
         k_alpha = np.stack([(k * self.alpha[:, o]).sum(axis=-1) for o in range(m)], axis=-1)
         if not with_moments:
             return k_alpha, None
-        weights = self._alpha_x  # (m, n, N): α_im q_ij
+        weights = self.alpha_x  # (m, n, N): α_im q_ij
         moment = np.stack(
             [
                 np.stack([(k * weights[o, j]).sum(axis=-1) for j in range(n)], axis=-1)
@@ -138,7 +141,7 @@ class GPCameraModel:
         return k_alpha, moment
 
     @property
-    def _alpha_x(self) -> Array:
+    def alpha_x(self) -> Array:
         cached = self.__dict__.get("_alpha_x_cache")
         if cached is None:
             cached = np.ascontiguousarray(
@@ -148,12 +151,13 @@ class GPCameraModel:
         return cached
 
     def mean(self, q: Array) -> Array:
-        """g_v(q*) of Eq. (14), shape (..., m)."""
+        """g_v(q*) of :meth:`mean_and_jacobian` without the Jacobian, shape (..., m)."""
         k_alpha, _ = self._weighted_sums(self.kernel_vector(q), with_moments=False)
         return self.y_mean + self.y_scale * k_alpha
 
     def mean_and_jacobian(self, q: Array) -> tuple[Array, Array]:
-        """g_v(q*) and ∂g_v/∂q* = −Θ Σ_i (q* − q_i) k(q*, q_i) α_iᵀ (Eq. 14), (..., m, n)."""
+        """The GP's prediction and its Jacobian, Eq. (14): g_v(q*) = k(q*, Q)ᵀα and
+        ∂g_v/∂q* = −Θ Σ_i (q* − q_i) k(q*, q_i) α_iᵀ, (..., m) and (..., m, n)."""
         k_alpha, moment = self._weighted_sums(self.kernel_vector(q), with_moments=True)
         assert moment is not None
         # Σ_i (q* − q_i)_j k_i α_im = q*_j Σ_i k_i α_im − Σ_i k_i α_im q_ij

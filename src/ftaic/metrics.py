@@ -116,8 +116,8 @@ def summary(result: SimulationResult) -> dict:
         "settling_time": settling_times(result),
         "overshoot_pct": overshoot_pct(result),
         "peak_torque": np.max(np.abs(result.u), axis=0).tolist(),
-        "detections": result.extra.get("detections", []),
-        "false_alarms": result.extra.get("false_alarms"),
+        "detections": [],  # filled by the FDI layer (diagnosis.evaluation.fdi_summary)
+        "false_alarms": None,
         "wall_time_s": result.wall_time_s,
         "ftaic_version": __version__,
     }

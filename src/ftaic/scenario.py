@@ -1,4 +1,4 @@
-"""Scenario files (SPEC §10): a validated description of one run, loaded from TOML.
+"""Scenario files (docs/scenario-format.md): a validated description of one run, loaded from TOML.
 
 Field names are a contract: fields may be added, never renamed. Every error is one line that
 names the file, the field path, the value received and what is expected (``ConfigError``).
@@ -18,10 +18,11 @@ from ftaic.config import scenario_checks as _checks
 from ftaic.config import scenario_schema as _schema
 from ftaic.config import toml_io as _toml_io
 from ftaic.config.convert import as_vector, scenario_gp_box
+from ftaic.config.fdi_schema import FDI, ProprioceptiveEstimator, StaticThresholds, VisualEstimator
+from ftaic.config.fields import Matrix, NonNegFloat, PositiveFloat, ScalarOrVector, Vector
 from ftaic.config.scenario_checks import check_consistency
 from ftaic.config.scenario_load import load_scenario, scenario_from_dict
 from ftaic.config.scenario_schema import (
-    FDI,
     PID,
     SCENARIO_ERRORS,
     ActionPriorSection,
@@ -30,25 +31,17 @@ from ftaic.config.scenario_schema import (
     Disturbance,
     Encoder,
     FaultSection,
-    Matrix,
-    NonNegFloat,
-    PositiveFloat,
     Precision,
-    ProprioceptiveEstimator,
     RobotSection,
-    ScalarOrVector,
     Scenario,
     Sensors,
     Simulation,
-    StaticThresholds,
     Target,
-    TestName,
-    Vector,
     Velocity,
-    VisualEstimator,
 )
 from ftaic.errors import ConfigError
 from ftaic.robots import ROBOT_DIMS
+from ftaic.vocabulary import TestName
 
 __all__ = [
     "FDI",

@@ -52,7 +52,7 @@ Order within a control step k: ``update(y_k, mask_k)`` (the reading of x_k), the
 ``predict(u_k)`` (the torque applied over step k). ``x0, P0`` is the prior of x_0.
 
 The numba twins of these equations, for the closed-loop kernel, are in
-:mod:`ftaic.fast.ukf_kernels`.
+:mod:`ftaic.fast.ukf`.
 """
 
 from __future__ import annotations
@@ -74,7 +74,8 @@ SENSOR_BLOCKS = ("encoder", "velocity", "camera")
 
 @dataclass(frozen=True)
 class UKFSettings:
-    r"""Sigma-point parameters, process noise (tuning) and sensor noise (SPEC values).
+    r"""Sigma-point parameters, process noise (tuning) and sensor noise (the
+    sensors' defaults, docs/conventions.md#sensors).
 
     Sigma points: ``alpha = 1, beta = 2, kappa = 0``. Then :math:`\lambda = 0`,
     :math:`W^m_0 = 0`, :math:`W^c_0 = 2` and every other weight is :math:`1/(2L) = 1/8` for the
@@ -102,7 +103,8 @@ class UKFSettings:
     power; much smaller values let any real model error inflate the NIS into false alarms.
     Tune both to the plant's actual model error.
 
-    Measurement noise: the sensors' standard deviations (SPEC §2 defaults).
+    Measurement noise: the sensors' standard deviations (docs/conventions.md#sensors
+    defaults).
     """
 
     alpha: float = 1.0

@@ -20,17 +20,18 @@ from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
+import pyarrow as pa
 
-from ftaic.campaign.calibration import (
+from ftaic.calibration import (
     VariantCalibration,
     calibrate_variant,
-    calibration_key,
     needs_calibration,
     to_jsonable,
     variant_setup,
 )
+from ftaic.calibration import variant_calibration_key as calibration_key
+from ftaic.campaign import columns
 from ftaic.campaign.spec import Campaign
 from ftaic.errors import ConfigError
 
@@ -170,13 +171,16 @@ def finished_trials(out: Path) -> set[int]:
 def _write_part(out: Path, indices: list[int], rows: list[dict[str, Any]]) -> None:
     path = out / "parts" / _part_name(indices)
     tmp = path.with_suffix(".tmp")
-    pd.DataFrame(rows).to_parquet(tmp, index=False)
+    columns.frame(rows).to_parquet(tmp, index=False)  # the rows checked against the declaration
     os.replace(tmp, path)
 
 
 def merge_parts(out: Path, campaign: Campaign) -> pd.DataFrame:
-    """All parts → one table, one row per (trial, variant), trials < count, sorted."""
-    frames = [pd.read_parquet(p) for p in sorted((out / "parts").glob("part-*.parquet"))]
+    """All parts → one table, one row per (trial, variant), trials < count, sorted; the
+    declared columns (:mod:`ftaic.campaign.columns`) in their order and dtypes, whatever the
+    parts held (a part written by an earlier version may lack an all-null column)."""
+    parts = sorted((out / "parts").glob("part-*.parquet"))
+    frames = [columns.conform(pd.read_parquet(p), source=str(p)) for p in parts]
     if not frames:
         raise ConfigError(f"{out}: no finished trials to merge")
     df = pd.concat(frames, ignore_index=True)
@@ -184,43 +188,23 @@ def merge_parts(out: Path, campaign: Campaign) -> pd.DataFrame:
     order = {v.name: j for j, v in enumerate(campaign.variants)}
     df = df.assign(_v=df["variant"].map(order)).sort_values(["trial", "_v"], kind="stable")
     df = df.drop_duplicates(["trial", "variant"]).drop(columns="_v").reset_index(drop=True)
-    first = ["trial", "variant"]
-    return canonical(df[first + [c for c in df.columns if c not in first]])
+    return canonical(df)
 
 
-INT_COLUMNS = ("trial", "seed", "goal_changes")
-STR_COLUMNS = frozenset(
-    (
-        "variant",
-        "status",
-        "error",
-        "fault_sensor",
-        "fault_kind",
-        "fault_channels",
-        "isolated_sensor",
-    )
-)
-BOOL_COLUMNS = frozenset(
-    ("healthy", "moving", "blocked", "detected", "observable", "isolation_correct", "fa_run")
-) | {"fa_run_test", "settled", "diverged"}
+def _names_of(arrow_type: pa.DataType) -> tuple[str, ...]:
+    return tuple(c.name for c in columns.COLUMNS if c.type == arrow_type)
+
+
+#: the columns of each type, from the declaration (kept for callers of earlier versions)
+INT_COLUMNS = _names_of(columns.INT)
+STR_COLUMNS = frozenset(_names_of(columns.STRING))
+BOOL_COLUMNS = frozenset(_names_of(columns.BOOL))
 
 
 def canonical(df: pd.DataFrame) -> pd.DataFrame:
-    """One dtype per column whatever the parts held (an all-missing column in one part must
-    not change the merged table): ints, strings (NaN when missing), nullable booleans,
-    floats (NaN when missing)."""
-    out = {}
-    for col in df.columns:
-        s = df[col]
-        if col in INT_COLUMNS:
-            out[col] = s.astype("int64")
-        elif col in STR_COLUMNS:
-            out[col] = s.astype(pd.StringDtype(na_value=np.nan))  # as parquet reads it back
-        elif col in BOOL_COLUMNS or col.startswith("fa_run_test_a"):
-            out[col] = s.astype("boolean")
-        else:
-            out[col] = pd.to_numeric(s, errors="coerce").astype("float64")
-    return pd.DataFrame(out)
+    """The trials table in the declared order and dtypes (:func:`ftaic.campaign.columns.conform`:
+    ints, strings with NaN when missing, nullable booleans, floats with NaN when missing)."""
+    return columns.conform(df)
 
 
 def _prepare_out(out: Path, campaign: Campaign, resume: bool) -> None:

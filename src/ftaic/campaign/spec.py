@@ -1,7 +1,8 @@
 """Campaign files: a validated description of a Monte Carlo study, loaded from TOML.
 
-A campaign names a base scenario (SPEC §10), the distributions from which every trial draws its
-goals, its sensor fault (SPEC §3) and its disturbances, and the *variants* (controller and
+A campaign names a base scenario (docs/scenario-format.md), the distributions from which every
+trial draws its goals, its sensor fault (docs/conventions.md#faults-and-disturbances) and its
+disturbances, and the *variants* (controller and
 detector set-ups) that are all run on the same trials (a paired comparison). The sampler is in
 :mod:`ftaic.campaign.sampling`. Units: angles rad, positions m, times s.
 

@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from ftaic.campaign.columns import alpha_column, sweep_columns
 from ftaic.campaign.spec import Campaign
 from ftaic.campaign.stats import bootstrap_median_interval, rate_summary
-from ftaic.campaign.trial import ALPHAS
 
 KINDS = ("all", "freeze", "bias", "drift", "gain", "noise", "dropout")
 
@@ -62,10 +62,9 @@ def summarize(df: pd.DataFrame, campaign: Campaign) -> pd.DataFrame:
                 fa = _rate(part["fa_run"]) if "fa_run" in part else {}
                 row.update({f"fa_run_{k}": fa.get(k) for k in ("k", "n", "rate", "low", "high")})
                 row["fa_step_rate"] = float(part["fa_rate_step"].mean()) if len(part) else np.nan
-                for a in ALPHAS:
-                    col = f"fa_step_test_a{a:g}"
+                for _, col in sweep_columns("fa_step_test"):
                     if col in part and part[col].notna().any():
-                        row[f"fa_step_test_a{a:g}"] = float(part[col].mean())
+                        row[col] = float(part[col].mean())
                 if "fa_run_test" in part and part["fa_run_test"].notna().any():
                     fr = _rate(part["fa_run_test"])
                     row.update({f"fa_run_test_{k}": fr[k] for k in ("rate", "low", "high")})
@@ -176,9 +175,34 @@ def matched_table(df: pd.DataFrame, campaign: Campaign, baseline: str) -> list[s
     return lines
 
 
+#: the per-step detector-only rates report.md shows, α'
+REPORT_ALPHAS = (0.01, 0.05, 0.1)
+#: the figures report.md embeds: (alt text, file in figures/)
+REPORT_FIGURES = (
+    ("false alarms vs alpha", "fa_vs_alpha.png"),
+    ("delays", "delay_distributions.png"),
+    ("detection vs false alarm", "detection_vs_false_alarm.png"),
+    ("isolation", "isolation_confusion.png"),
+)
+
+
 def report(df: pd.DataFrame, summary: pd.DataFrame, campaign: Campaign, meta: dict) -> str:
     """``report.md``: the campaign, then the tables."""
+    s = summary.set_index(["variant", "fault_kind"])
     labels = {v.name: v.title for v in campaign.variants}
+    lines = _report_head(df, campaign, meta)
+    lines += _false_alarm_section(s, campaign, labels)
+    lines += _detection_section(s, campaign, labels)
+    lines += _isolation_section(s, campaign, labels)
+    lines += _baseline_section(df, summary, campaign)
+    lines += ["", "## Figures", ""]
+    lines += [f"![{alt}](figures/{name})" for alt, name in REPORT_FIGURES]
+    lines += [""]
+    return "\n".join(lines)
+
+
+def _report_head(df: pd.DataFrame, campaign: Campaign, meta: dict) -> list[str]:
+    """The title, what ran (trials, variants, failures, seed) and ``meta``."""
     ok = df[df["status"] == "ok"]
     n_trials = int(df["trial"].nunique())
     lines = [
@@ -197,6 +221,13 @@ def report(df: pd.DataFrame, summary: pd.DataFrame, campaign: Campaign, meta: di
         "",
         "Intervals are 95 %: Wilson for rates, percentile bootstrap for medians. Fault trials "
         "count as detected when an alarm fires between onset and 0.2 s after the fault ends.",
+    ]
+    return lines
+
+
+def _false_alarm_section(s: pd.DataFrame, campaign: Campaign, labels: dict) -> list[str]:
+    """False alarms on healthy trials: closed loop and detector only, per run and per step."""
+    lines = [
         "",
         "## False alarms on healthy trials (α = 0.05)",
         "",
@@ -208,11 +239,10 @@ def report(df: pd.DataFrame, summary: pd.DataFrame, campaign: Campaign, meta: di
         "loop | per-run, detector only | per-step detector only at α = 0.01 / 0.05 / 0.1 |",
         "|---|---|---|---|---|---|",
     ]
-    s = summary.set_index(["variant", "fault_kind"])
     for v in campaign.variants:
         r = s.loc[(v.name, "healthy")]
         r_free = s.loc[(v.name, "healthy_unblocked")]
-        test = [r.get(f"fa_step_test_a{a:g}") for a in (0.01, 0.05, 0.1)]
+        test = [r.get(alpha_column("fa_step_test", a)) for a in REPORT_ALPHAS]
         test_txt = (
             " / ".join(f"{x:.2e}" for x in test)
             if all(x is not None and not pd.isna(x) for x in test)
@@ -223,7 +253,12 @@ def report(df: pd.DataFrame, summary: pd.DataFrame, campaign: Campaign, meta: di
             f"{r['fa_step_rate']:.2e} | "
             f"{_fmt_rate(r, 'fa_run_test')} | {test_txt} |"
         )
-    lines += ["", "## Detection rate and median delay per fault kind", ""]
+    return lines
+
+
+def _detection_section(s: pd.DataFrame, campaign: Campaign, labels: dict) -> list[str]:
+    """Detection rate and median delay of every variant per fault kind."""
+    lines = ["", "## Detection rate and median delay per fault kind", ""]
     kinds = [k for k in KINDS if (campaign.variants[0].name, k) in s.index]
     lines.append("| variant | " + " | ".join(kinds) + " |")
     lines.append("|---|" + "---|" * len(kinds))
@@ -237,7 +272,12 @@ def report(df: pd.DataFrame, summary: pd.DataFrame, campaign: Campaign, meta: di
                 else "–"
             )
         lines.append(f"| {labels[v.name]} | " + " | ".join(cells) + " |")
-    lines += ["", "## Isolation accuracy (detected faults) and errors", ""]
+    return lines
+
+
+def _isolation_section(s: pd.DataFrame, campaign: Campaign, labels: dict) -> list[str]:
+    """Isolation accuracy of detected faults, the errors and divergences of fault trials."""
+    lines = ["", "## Isolation accuracy (detected faults) and errors", ""]
     lines.append(
         "| variant | isolation correct | e_ss tracking (mrad) | e_ss belief (mrad) "
         "| belief RMSE after onset (mrad) | diverged |"
@@ -250,34 +290,30 @@ def report(df: pd.DataFrame, summary: pd.DataFrame, campaign: Campaign, meta: di
             f"{_fmt_median(r, 'e_ss', 1e3)} | {_fmt_median(r, 'e_ss_belief', 1e3)} | "
             f"{_fmt_median(r, 'rmse_belief_post', 1e3)} | {int(r['diverged'])} |"
         )
+    return lines
+
+
+def _baseline_section(df: pd.DataFrame, summary: pd.DataFrame, campaign: Campaign) -> list[str]:
+    """Every variant against the first AIC variant (none: no section)."""
     baseline = next((v.name for v in campaign.variants if v.name.startswith("aic")), None)
-    if baseline is not None:
-        lines += ["", f"## Against the baseline `{baseline}`", ""]
-        lines += [
-            "At the operating point (α = 0.05, the variant's own threshold), all healthy trials:",
-            "",
-        ]
-        lines += dominance(summary, campaign, baseline)
-        lines += [
-            "",
-            "The same, healthy trials without a block disturbance (the arm held "
-            "still, a collision: a real anomaly, though not a sensor fault):",
-            "",
-        ]
-        lines += dominance(summary, campaign, baseline, "healthy_unblocked")
-        lines += ["", "At an equal per-run false-alarm rate (threshold swept post hoc):", ""]
-        lines += matched_table(df, campaign, baseline)
+    if baseline is None:
+        return []
+    lines = ["", f"## Against the baseline `{baseline}`", ""]
     lines += [
-        "",
-        "## Figures",
-        "",
-        "![false alarms vs alpha](figures/fa_vs_alpha.png)",
-        "![delays](figures/delay_distributions.png)",
-        "![detection vs false alarm](figures/detection_vs_false_alarm.png)",
-        "![isolation](figures/isolation_confusion.png)",
+        "At the operating point (α = 0.05, the variant's own threshold), all healthy trials:",
         "",
     ]
-    return "\n".join(lines)
+    lines += dominance(summary, campaign, baseline)
+    lines += [
+        "",
+        "The same, healthy trials without a block disturbance (the arm held "
+        "still, a collision: a real anomaly, though not a sensor fault):",
+        "",
+    ]
+    lines += dominance(summary, campaign, baseline, "healthy_unblocked")
+    lines += ["", "At an equal per-run false-alarm rate (threshold swept post hoc):", ""]
+    lines += matched_table(df, campaign, baseline)
+    return lines
 
 
 def write_outputs(out: Path, df: pd.DataFrame, campaign: Campaign, meta: dict) -> pd.DataFrame:

@@ -1,7 +1,7 @@
 """One campaign trial run by every variant, and its metrics (one row per variant).
 
-Metrics (issue #5; SPEC §9 and §12), all from the fast path's streamed detector summary and
-the recorded trajectories of that one run:
+Metrics (docs/conventions.md#metrics, docs/campaigns.md), all from the streamed detector
+summary and the recorded trajectories of that one run:
 
 - false alarms on the healthy part (every step of a healthy trial; the steps before onset of a
   fault trial): alarm steps, tested steps, the per-step rate, and whether the run had any
@@ -9,7 +9,7 @@ the recorded trajectories of that one run:
   :data:`ALPHAS` (``fa_step_a<α'>``, from the sweep counts);
 - detection: an alarm between onset and the fault's end + :data:`DETECTION_GRACE_S`; the delay
   from onset and from observability (a freeze: when the joint has left the frozen value by
-  3σ, SPEC §9);
+  3σ, docs/conventions.md#metrics);
 - isolation: the first isolation event at or after onset, and whether its sensor (and
   channel, where one channel was faulty and one was isolated) is right;
 - e_ss (tracking, μ_d − q, and belief, μ_q − q) of the last target, the belief RMSE over
@@ -26,22 +26,23 @@ from typing import Any
 import numpy as np
 
 from ftaic import metrics
+from ftaic.campaign.columns import ALPHAS, alpha_column
 from ftaic.campaign.sampling import Trial, sample_trial, trial_scenario
 from ftaic.campaign.spec import Campaign, Variant
 from ftaic.diagnosis.evaluation import isolation_correct, observable_step
-from ftaic.diagnosis.fdi import SENSOR_NAMES
-from ftaic.diagnosis.isolation import WHOLE_SENSOR
 from ftaic.sim.build import RunSetup
+from ftaic.sim.dispatch import run
+from ftaic.vocabulary import SENSORS as SENSOR_NAMES
+from ftaic.vocabulary import WHOLE_SENSOR
 
-#: α' of the per-step false-alarm sweep (the plain Chebyshev threshold n_r/α')
-ALPHAS = (0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2)
 #: an alarm up to this long after a fault ends still counts as its detection
 DETECTION_GRACE_S = 0.2
 RECORD = ("q", "dq", "mu_q", "u", "y_q", "y_dq")
 
 
 def alpha_key(a: float) -> str:
-    return f"fa_step_a{a:g}"
+    """The closed-loop per-step false-alarm column at α' (``fa_step_a<α'>``)."""
+    return alpha_column("fa_step", a)
 
 
 def trial_columns(trial: Trial) -> dict[str, Any]:
@@ -93,13 +94,9 @@ def run_trial_index(
 def _detector_only(setup: RunSetup, sweep: list[float]) -> dict[str, Any]:
     """A healthy trial again with the detector alone (fdi "test": no isolation, no recovery
     acting on the loop): the false-alarm rates the Chebyshev bound speaks about."""
-    from ftaic.fast.driver import run_batch_fast
-
-    r = run_batch_fast(
-        setup, [setup.scenario.simulation.seed], fdi_mode="test", record=(), workers=1,
-        fdi_steps=False, sweep=sweep,
-    )  # fmt: skip
-    summary = r.extra["fdi_stream"]
+    r = run(setup, [setup.scenario.simulation.seed], fdi_mode="test", record=(), workers=1,
+            fdi_steps=False, sweep=sweep)  # fmt: skip
+    summary = r.summary
     tested = float(summary.tested_steps()[0])
     n_fa = float(summary.alarm_steps()[0])
     out: dict[str, Any] = {
@@ -107,40 +104,25 @@ def _detector_only(setup: RunSetup, sweep: list[float]) -> dict[str, Any]:
         "fa_run_test": bool(n_fa > 0),
     }
     for a, c in zip(ALPHAS, summary.sweep_counts()[0], strict=True):
-        out[f"fa_step_test_a{a:g}"] = float(c) / tested if tested else np.nan
+        out[alpha_column("fa_step_test", a)] = float(c) / tested if tested else np.nan
     if setup.scenario.fdi.run_level == "none":  # the alarm level is 1: ratio = d²/(n_r/α)
         # any alarm in the run at α' ⇔ its largest normalised statistic exceeds α/α'
         for a, level in zip(ALPHAS, sweep, strict=True):
-            out[f"fa_run_test_a{a:g}"] = bool(float(summary.max_ratio()[0]) > level)
+            out[alpha_column("fa_run_test", a)] = bool(float(summary.max_ratio()[0]) > level)
     return out
 
 
 def _metrics(campaign: Campaign, variant: Variant, setup: RunSetup, trial: Trial) -> dict:
-    from ftaic.fast.driver import run_batch_fast
-
     s = setup.scenario
     dt, K = s.simulation.dt, setup.n_steps
     alpha = s.fdi.alpha
     sweep = [alpha / a for a in ALPHAS]
-    kwargs: dict[str, Any] = {}
-    if variant.kind == "ukf":
-        from ftaic.baselines.ukf import UKFSettings
-
-        kwargs["ukf"] = UKFSettings()
     fdi_on = s.fdi.enabled
-    r = run_batch_fast(
-        setup,
-        [s.simulation.seed],
-        fdi_mode="on" if fdi_on else "off",
-        record=RECORD,
-        workers=1,
-        fdi_steps=False,
-        sweep=sweep,
-        **kwargs,
-    ).trial(0)
+    r = run(setup, [s.simulation.seed], fdi_mode="on" if fdi_on else "off", record=RECORD,
+            workers=1, fdi_steps=False, sweep=sweep).trial(0)  # fmt: skip
     out: dict[str, Any] = {}
     k0 = K if trial.fault is None else s.step_of(trial.fault["t_start"])
-    summary = r.extra.get("fdi_stream")
+    summary = None if r.detector is None else r.detector.summary
     if summary is not None:
         tested = float(summary.tested_steps()[0])
         n_fa = float(summary.alarm_steps()[0])
@@ -155,8 +137,9 @@ def _metrics(campaign: Campaign, variant: Variant, setup: RunSetup, trial: Trial
         first_post = int(summary.first_alarm(post=True)[0])
     else:
         first_post = -1
-    events = list(r.extra.get("events") or [])
-    n_events = int(r.extra.get("event_count", len(events)))
+    events = r.events
+    det = r.detector
+    n_events = int(det.event_count[0]) if det is not None and det.event_count is not None else 0
     if trial.fault is not None:
         f = trial.fault
         k_end = K if f.get("t_end") is None else s.step_of(f["t_end"])

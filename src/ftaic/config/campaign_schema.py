@@ -13,8 +13,8 @@ from typing import Annotated, Any
 
 from pydantic import AfterValidator, Field
 
+from ftaic.config.fields import Section
 from ftaic.config.messages import CAMPAIGN_HINTS, CAMPAIGN_REQUIRED, ErrorRules
-from ftaic.config.scenario_schema import Section
 from ftaic.vocabulary import (
     FAULT_KINDS,
     SENSORS,
@@ -178,7 +178,8 @@ class FaultsSection(Section):
         default_factory=lambda: list(SENSORS), description="sensors a fault may hit (uniform)"
     )
     kinds: Annotated[list[FaultKind], Field(min_length=1)] = Field(
-        default_factory=lambda: list(FAULT_KINDS), description="fault kinds (uniform), SPEC §3"
+        default_factory=lambda: list(FAULT_KINDS),
+        description="fault kinds (uniform), docs/conventions.md#faults-and-disturbances",
     )
     onset: FaultOnset | NonNegRange = Field(
         default="moving_or_rest",
@@ -223,7 +224,7 @@ class FaultsSection(Section):
 
 
 class DisturbancesSection(Section):
-    """``[disturbances]``: at most one ``block`` (the arm held still, SPEC §3) per trial.
+    """``[disturbances]``: at most one ``block`` (the arm held still, docs/conventions.md#faults-and-disturbances) per trial.
 
     With probability ``block_probability`` a trial (healthy or not) gets a block of duration
     uniform in ``block_duration`` starting uniformly in [0, T − duration].

@@ -8,13 +8,15 @@ is the order of the file's sections, so that the first problem reported is the f
 from __future__ import annotations
 
 import math
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from ftaic.config.messages import show
-from ftaic.config.scenario_schema import Scenario
 from ftaic.errors import ConfigError
 from ftaic.robots import ROBOT_DIMS
 from ftaic.vocabulary import FAULT_PARAMETER
+
+if TYPE_CHECKING:  # the schema calls these checks: a run-time import would be a cycle
+    from ftaic.config.scenario_schema import Scenario
 
 
 def _fail(source: str, field: str, value: Any, expected: str) -> NoReturn:

@@ -1,4 +1,4 @@
-"""The scenario file's schema (SPEC §10): one pydantic model per section, every field described.
+"""The scenario file's schema (docs/scenario-format.md): one pydantic model per section, every field described.
 
 Field names are a contract: fields may be added, never renamed. Units: angles rad, positions m,
 times s, torques N·m. The checks that need more than one field (lengths against the robot's
@@ -11,58 +11,54 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import Field, ValidationError, field_validator
 
+from ftaic.config.fdi_schema import FDI
+from ftaic.config.fields import (
+    Matrix,
+    NonNegFloat,
+    PositiveFloat,
+    ScalarOrVector,
+    Section,
+    Vector,
+    _Pair,
+)
 from ftaic.config.merge import deep_merge
-from ftaic.config.messages import SCENARIO_HINTS, SCENARIO_REQUIRED, ErrorRules
+from ftaic.config.messages import (
+    SCENARIO_HINTS,
+    SCENARIO_REQUIRED,
+    ErrorRules,
+    format_validation_error,
+    not_a_table,
+)
 from ftaic.config.toml_io import model_to_toml
+from ftaic.errors import ConfigError
 from ftaic.vocabulary import (
     TESTS,
     ActionPriorOption,
     BeliefStart,
     CameraModelOption,
     ControllerType,
-    DetectionMethod,
     DisturbanceKind,
     FaultKind,
     GPDesign,
     GPEvaluation,
     IntegralClamp,
     IntegratorName,
-    MomentKind,
     PredictionName,
-    RecoveryName,
     RobotModelName,
-    RunLevel,
     SensorName,
     TestName,
-    ThresholdForm,
 )
-
-#: finite (a duration, step or time of inf or nan is always a mistake)
-PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-Vector = list[float]
-ScalarOrVector = float | list[float]
-Matrix = list[list[float]]
-_Pair = Field(min_length=2, max_length=2)
 
 #: every test, the default of ``fdi.tests``
 _ALL_TESTS: tuple[TestName, ...] = TESTS
-
-
-class Section(BaseModel):
-    """A table of a file (scenario or campaign): unknown keys are errors, values are not
-    coerced (strict), and a loaded file is immutable."""
-
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
-
 
 _Section = Section
 
 
 class Simulation(Section):
-    """``[simulation]``: the run's length, time step, seed and plant integration (SPEC §0)."""
+    """``[simulation]``: the run's length, time step, seed and plant integration (docs/conventions.md#time-stepping)."""
 
     duration: PositiveFloat = Field(default=20.0, description="length of the run (s)")
     dt: PositiveFloat = Field(default=0.001, description="time step of plant and controller (s)")
@@ -86,7 +82,7 @@ class RobotSection(Section):
 
     model: RobotModelName = Field(
         default="planar2dof",
-        description="preset arm: planar2dof (SPEC §1), heavy (its 5 kg link set) or panda "
+        description="preset arm: planar2dof (docs/conventions.md#the-planar-arm), heavy (its 5 kg link set) or panda "
         "(7 joints; needs the panda extra)",
     )
     gravity_compensation: bool = Field(
@@ -119,7 +115,7 @@ class Velocity(Section):
 
 class Camera(Section):
     """``[sensors.camera]``: the camera seeing the end effector, and the controller's model of
-    it (a GP fitted to camera readings, SPEC §4, or the exact map)."""
+    it (a GP fitted to camera readings, docs/conventions.md#gp-camera-model, or the exact map)."""
 
     enabled: bool = Field(default=True, description="read the camera (false: no camera)")
     sigma: NonNegFloat = Field(
@@ -176,7 +172,7 @@ class Camera(Section):
 
 
 class Sensors(Section):
-    """``[sensors]``: the three sensors (SPEC §2)."""
+    """``[sensors]``: the three sensors (docs/conventions.md#sensors)."""
 
     encoder: Encoder = Field(default_factory=Encoder, description="the joint encoders (y_q)")
     velocity: Velocity = Field(default_factory=Velocity, description="the velocity sensors (y_q̇)")
@@ -215,7 +211,7 @@ class Precision(Section):
 
 
 class PID(Section):
-    """``[controller.pid]``: f*, the u-AIC's goal steering, a PID on the beliefs (SPEC §5):
+    """``[controller.pid]``: f*, the u-AIC's goal steering, a PID on the beliefs (docs/conventions.md#u-aic):
     u = K_p (μ_d − μ_q) + K_d (q̇_d − μ_q̇) + K_i ι. Gains are a number, one per joint (a
     diagonal) or an n×n matrix. The UKF baseline drives the same PID."""
 
@@ -254,7 +250,7 @@ class ActionPriorSection(Section):
 
 
 class Controller(Section):
-    """``[controller]``: the active inference controller (SPEC §5, §6)."""
+    """``[controller]``: the active inference controller (docs/conventions.md#u-aic, docs/conventions.md#standard-aic)."""
 
     type: ControllerType = Field(
         default="uaic",
@@ -309,7 +305,7 @@ class Target(Section):
 
 class FaultSection(Section):
     """``[[faults]]``: one sensor fault between the true measurement and the controller
-    (SPEC §3); several may overlap."""
+    (docs/conventions.md#faults-and-disturbances); several may overlap."""
 
     sensor: SensorName = Field(description="the faulty sensor")
     kind: FaultKind = Field(
@@ -339,106 +335,8 @@ class Disturbance(Section):
     duration: PositiveFloat = Field(description="duration (s)")
 
 
-class ProprioceptiveEstimator(Section):
-    """F_p (Eq. 25): encoders + velocity sensors + prior, its own precisions (SPEC §9)."""
-
-    encoder: NonNegFloat = Field(
-        default=0.02, description="F_p's encoder precision (relative weight)"
-    )
-    velocity: NonNegFloat = Field(
-        default=1.0, description="F_p's velocity sensor precision (relative weight)"
-    )
-
-
-class VisualEstimator(Section):
-    """F_v (Eq. 26): camera + prior, its own precision."""
-
-    camera: NonNegFloat = Field(default=0.5, description="F_v's camera precision (relative weight)")
-
-
-class StaticThresholds(Section):
-    """ψ_s of the earlier work's static test on ε_sᵀ ε_s (method = "static_spe")."""
-
-    encoder: PositiveFloat = Field(default=1e9, description="ψ of the encoders' ε_qᵀ ε_q (rad²)")
-    velocity: PositiveFloat = Field(
-        default=1e9, description="ψ of the velocity sensors' ε_q̇ᵀ ε_q̇ (rad²/s²)"
-    )
-    camera: PositiveFloat = Field(default=1e9, description="ψ of the camera's ε_vᵀ ε_v (m²)")
-
-
-class FDI(Section):
-    """``[fdi]``: fault detection, isolation and recovery (SPEC §8, §9)."""
-
-    enabled: bool = Field(default=False, description="run the detector, isolation and recovery")
-    alpha: Annotated[float, Field(gt=0, le=1)] = Field(
-        default=0.05, description="the per-step false-alarm bound α: alarm when d² > n_r/α"
-    )
-    moments: MomentKind = Field(
-        default="time_varying",
-        description="healthy residual moments per time step (the paper's) or static (pooled)",
-    )
-    threshold_form: ThresholdForm = Field(
-        default="squared",
-        description="squared: d² > n_r/α (Chebyshev); paper_literal: the unsquared d_M > n_r/α",
-    )
-    recovery: RecoveryName = Field(
-        default="channel",
-        description="on isolation, zero the precision of the channel, of the whole sensor (the "
-        "paper's P = 0), or none",
-    )
-    run_level: RunLevel = Field(
-        default="none",
-        description="run-level false-alarm control: max raises the threshold to the largest "
-        "normalised statistic of threshold_runs healthy runs (per-run rate ~ 1/(runs+1))",
-    )
-    method: DetectionMethod = Field(
-        default="chebyshev",
-        description="chebyshev (the paper's test) or static_spe (the earlier work's threshold "
-        "ψ_s on ε_sᵀ ε_s per sensor)",
-    )
-    tests: list[TestName] = Field(
-        default_factory=lambda: list(_ALL_TESTS),
-        description="the residual tests run: the controlling estimator's, F_p's, F_v's",
-    )
-    calibration_runs: Annotated[int, Field(ge=10, le=100000)] = Field(
-        default=200, description="healthy runs for the residual moments"
-    )
-    threshold_runs: Annotated[int, Field(ge=10, le=100000)] = Field(
-        default=200, description="further healthy runs for run_level = 'max'"
-    )
-    calibration: str | None = Field(
-        default=None, description="a file of `ftaic calibrate`; omitted: computed on demand, cached"
-    )
-    kappa_mu: PositiveFloat = Field(
-        default=200.0, description="learning rate κ_μ of the isolation estimators F_p and F_v"
-    )
-    prior: NonNegFloat = Field(
-        default=1.0, description="prior precision of F_p and F_v (relative weight)"
-    )
-    exclusion_steps: Annotated[int, Field(ge=1)] = Field(
-        default=10,
-        description="steps F_p and F_v must stay silent after the controller's alarm for the "
-        "camera to be isolated by exclusion",
-    )
-    refractory_steps: Annotated[int, Field(ge=0)] = Field(
-        default=200, description="steps after an isolation during which no other isolation is made"
-    )
-    dominance: Annotated[float, Field(ge=1)] = Field(
-        default=3.0,
-        description="a channel is named if its |z| is this many times every other's (else the "
-        "whole sensor)",
-    )
-    proprioceptive: ProprioceptiveEstimator = Field(
-        default_factory=ProprioceptiveEstimator, description="F_p, proprioceptive"
-    )
-    visual: VisualEstimator = Field(default_factory=VisualEstimator, description="F_v, visual")
-    static_thresholds: StaticThresholds = Field(
-        default_factory=StaticThresholds, description="ψ_s per sensor of method = 'static_spe'"
-    )
-
-
 class Scenario(Section):
-    """A scenario file: everything one run needs (SPEC §10). Load it with
+    """A scenario file: everything one run needs (docs/conventions.md#scenario-files). Load it with
     :func:`ftaic.scenario.load_scenario`."""
 
     name: str = Field(default="scenario", description="name of the scenario (in outputs and plots)")
@@ -464,7 +362,7 @@ class Scenario(Section):
         return round(self.simulation.duration / self.simulation.dt)
 
     def step_of(self, t: float) -> int:
-        """Event time → step index, once (SPEC §0)."""
+        """Event time → step index, once (docs/conventions.md#event-times)."""
         return round(t / self.simulation.dt)
 
     def to_toml(self) -> str:
@@ -472,11 +370,24 @@ class Scenario(Section):
 
     def updated(self, changes: dict[str, Any]) -> Scenario:
         """A validated copy with nested changes, e.g. ``{"sensors": {"camera": {"sigma": 0}}}``."""
-        from ftaic.config.scenario_load import scenario_from_dict
-
         data = deep_merge(self.model_dump(), changes)
         return scenario_from_dict(data, source="<updated>")
 
 
 #: the scenario's error messages (ftaic.config.messages)
 SCENARIO_ERRORS = ErrorRules(root=Scenario, hints=SCENARIO_HINTS, required=SCENARIO_REQUIRED)
+
+
+def scenario_from_dict(data: dict, source: str = "<dict>") -> Scenario:
+    """Validate a scenario given as a dict (``source`` names it in the messages): the
+    schema, then the cross-field checks (:mod:`ftaic.config.scenario_checks`)."""
+    from ftaic.config.scenario_checks import check_consistency
+
+    if not isinstance(data, dict):
+        raise ConfigError(not_a_table(source, data))
+    try:
+        scenario = Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(exc, source, data, SCENARIO_ERRORS)) from None
+    check_consistency(scenario, source)
+    return scenario

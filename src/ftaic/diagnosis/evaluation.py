@@ -1,7 +1,7 @@
 """How a run's diagnosis went: false alarms, detection delay, observability, isolation.
 
 Delays are counted from fault onset and from when the fault first becomes observable
-(SPEC §9): a freeze is observable once the true joint has left the frozen value by more
+(docs/conventions.md#metrics): a freeze is observable once the true joint has left the frozen value by more
 than 3σ of the encoder noise; a bias, drift, gain or noise fault at its onset. A fault that
 never becomes observable before the run ends is ``"not_observable"``, not a miss.
 """
@@ -12,11 +12,11 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ftaic.diagnosis.fdi import SENSOR_NAMES
-from ftaic.diagnosis.isolation import WHOLE_SENSOR
 from ftaic.robots import ROBOT_DIMS
 from ftaic.scenario import Scenario
 from ftaic.sim.result import SimulationResult
+from ftaic.vocabulary import SENSORS as SENSOR_NAMES
+from ftaic.vocabulary import WHOLE_SENSOR
 
 
 @dataclass(frozen=True)
@@ -37,12 +37,17 @@ class FaultDiagnosis:
 
 
 def events_of(result: SimulationResult) -> list[tuple[int, int, int]]:
-    ev = result.extra.get("events")
-    return list(ev) if ev is not None else []
+    """A single run's isolation events (step, sensor code, channel)."""
+    return result.events
+
+
+def alarm_of(result: SimulationResult):  # noqa: ANN201 - an array or None
+    """A single run's detector alarm per step (None without a per-step record)."""
+    return None if result.detector is None else result.detector.alarm
 
 
 def detections(result: SimulationResult) -> list[dict]:
-    """The isolation events as SPEC §11's ``{time, sensor, channel}`` (channel None: sensor)."""
+    """The isolation events as docs/conventions.md#output-files's ``{time, sensor, channel}`` (channel None: sensor)."""
     dt = float(result.t[1] - result.t[0])
     return [
         {"time": k * dt, "sensor": SENSOR_NAMES[s], "channel": None if c == WHOLE_SENSOR else c}
@@ -56,7 +61,7 @@ def first_fault_step(s: Scenario) -> int | None:
 
 def false_alarms(result: SimulationResult, scenario: Scenario) -> tuple[int, int]:
     """(alarm steps, steps) over the healthy part of the run (before the first fault)."""
-    alarm = result.extra.get("alarm")
+    alarm = alarm_of(result)
     if alarm is None:
         return 0, 0
     k_f = first_fault_step(scenario)
@@ -102,7 +107,7 @@ def isolation_correct(
 
 def diagnose_faults(result: SimulationResult, scenario: Scenario) -> list[FaultDiagnosis]:
     dt = float(result.t[1] - result.t[0])
-    alarm = result.extra.get("alarm")
+    alarm = alarm_of(result)
     events = events_of(result)
     out = []
     for i, f in enumerate(scenario.faults):

@@ -1,10 +1,12 @@
-"""Fault detection, isolation and recovery in the closed loop (paper §IV, SPEC §8–9, §13).
+"""Fault detection, isolation and recovery in the closed loop (paper §IV), batched over
+trials: the reference path's detector (docs/conventions.md#fault-detection,
+docs/conventions.md#isolation-and-recovery).
 
 Per step: the controlling estimator's innovation is tested (C); the isolation estimators
-F_p (encoders + velocity sensors + prior, Eq. 25) and F_v (camera + prior, Eq. 26) take
-their own innovations, test them (P, V) and update their beliefs; the decision table of
-:mod:`ftaic.diagnosis.isolation` names the faulty channel; recovery zeroes its precision
-(Eq. 27) before the controller's belief update of the same step.
+F_p (encoders + velocity sensors + prior) and F_v (camera + prior) take their own
+innovations, test them (P, V) and update their beliefs; the shared decision table
+(:mod:`ftaic.diagnosis.decision`) names the faulty channel; recovery zeroes its precision
+before the controller's belief update of the same step.
 """
 
 from __future__ import annotations
@@ -13,7 +15,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ftaic.diagnosis.isolation import NONE, WHOLE_SENSOR, IsolationSettings, isolate
+from ftaic.diagnosis import decision as shared
+from ftaic.diagnosis.isolation import NONE, WHOLE_SENSOR, IsolationSettings, decide
 from ftaic.diagnosis.moments import ResidualMoments
 from ftaic.diagnosis.residual_test import ResidualTest, TestOutcome
 from ftaic.errors import NotCalibratedError
@@ -21,9 +24,10 @@ from ftaic.inference.estimator import BeliefEstimator, EstimatorSettings
 from ftaic.inference.precision import SensoryPrecision
 from ftaic.robots.base import Array
 from ftaic.sensors.reading import Reading
+from ftaic.vocabulary import SENSORS, TESTS
 
-TEST_NAMES = ("controller", "proprioceptive", "visual")
-SENSOR_NAMES = ("encoder", "velocity", "camera")
+TEST_NAMES = TESTS
+SENSOR_NAMES = SENSORS
 
 
 @dataclass(frozen=True)
@@ -59,15 +63,15 @@ class Calibration:
 
 @dataclass(frozen=True)
 class FDIState:
-    """Run state: isolation-estimator beliefs and precisions, excluded channels, counters."""
+    """Run state: isolation-estimator beliefs and precisions, the channels excluded from
+    every test after an isolation (B, D), and the decision's counters (B,)."""
 
     mu_p: Array
     mu_v: Array
     prec_p: SensoryPrecision
     prec_v: SensoryPrecision
-    excluded: Array  # (B, D) channels dropped from every test after isolation
-    exclusion_count: Array
-    refractory_until: Array
+    excluded: Array
+    counters: Array
 
 
 @dataclass(frozen=True)
@@ -112,24 +116,27 @@ class FDISystem:
         self.active_tests = tuple(t for t in settings.tests if camera_enabled or t != "visual")
         self.tests: dict[str, ResidualTest] = {}
         if calibration is not None and settings.method == "chebyshev":
-            for name in self.active_tests:
-                if name not in calibration.moments:
-                    raise NotCalibratedError(f"the calibration has no moments for the {name} test")
-                level = 1.0
-                if settings.run_level == "max":
-                    level = max(1.0, settings.alpha * calibration.union_level)
-                self.tests[name] = ResidualTest(
-                    name,
-                    calibration.moments[name],
-                    self.channels[name],
-                    settings.alpha,
-                    settings.threshold_form,
-                    level,
-                )
+            self.tests = self._tests(calibration)
+
+    def _tests(self, calibration: Calibration) -> dict[str, ResidualTest]:
+        s, tests = self.settings, {}
+        for name in self.active_tests:
+            if name not in calibration.moments:
+                raise NotCalibratedError(f"the calibration has no moments for the {name} test")
+            level = max(1.0, s.alpha * calibration.union_level) if s.run_level == "max" else 1.0
+            tests[name] = ResidualTest(
+                name, calibration.moments[name], self.channels[name], s.alpha, s.threshold_form,
+                level,
+            )  # fmt: skip
+        return tests
 
     @property
     def needs_calibration(self) -> bool:
         return self.settings.method == "chebyshev"
+
+    @property
+    def recovery(self) -> str:
+        return self.settings.recovery
 
     def start(self, q0: Array, dq0: Array) -> FDIState:
         B, n, m = q0.shape[0], self.n, self.m
@@ -141,8 +148,7 @@ class FDISystem:
             prec_p=SensoryPrecision.uniform(n, m, s.prop_encoder, s.prop_velocity, 0.0, (B,)),
             prec_v=SensoryPrecision.uniform(n, m, 0.0, 0.0, s.visual_camera, (B,)),
             excluded=np.zeros((B, 2 * n + m), dtype=bool),
-            exclusion_count=np.zeros(B, dtype=int),
-            refractory_until=np.zeros(B, dtype=int),
+            counters=shared.new_counters(B),
         )
 
     def step(
@@ -150,30 +156,28 @@ class FDISystem:
         k: int,
         state: FDIState,
         reading: Reading,
-        controller_residual: Array,
+        innovation,  # noqa: ANN001 - the controller's Innovation (its residual)
         u_applied: Array,
         mode: str = "on",
     ) -> tuple[FDIState, FDIStep]:
-        """Steps 2–4 of SPEC §13 for the FDI. ``mode``: ``"on"`` tests and isolates;
-        ``"test"`` tests only (no isolation, so no channel is ever excluded: the healthy
-        statistic's own distribution); ``"monitor"`` only runs the estimators (calibration)."""
-        monitor_only = mode == "monitor"
-        n = self.n
+        """Steps 3–4 of the loop's step. ``mode``: ``"on"`` tests and isolates; ``"test"``
+        tests only (no isolation, so no channel is ever excluded: the healthy statistic's
+        own distribution); ``"monitor"`` only runs the estimators (calibration)."""
         innov_p = self.est_p.innovation(state.mu_p, reading, u_applied)
         mu_p = self.est_p.update(innov_p, reading, state.prec_p)
-        residuals = {"controller": controller_residual, "proprioceptive": innov_p.residual}
+        residuals = {"controller": innovation.residual, "proprioceptive": innov_p.residual}
         mu_v = state.mu_v
         if self.est_v is not None:
             innov_v = self.est_v.innovation(state.mu_v, reading, u_applied)
             mu_v = self.est_v.update(innov_v, reading, state.prec_v)
             residuals["visual"] = innov_v.residual
-        B = controller_residual.shape[0]
+        B = innovation.residual.shape[0]
         new_state = replace(state, mu_p=mu_p, mu_v=mu_v)
         none = np.full(B, NONE)
-        if monitor_only:
+        if mode == "monitor":
             return new_state, FDIStep({}, np.zeros(B, bool), none, none.copy(), residuals)
         if self.settings.method == "static_spe":
-            return self._static_step(state, new_state, controller_residual, residuals)
+            return self._static_step(new_state, innovation.residual, residuals)
         if not self.tests:
             raise NotCalibratedError(
                 "the detector has no healthy moments: run `ftaic calibrate` or pass a calibration"
@@ -182,40 +186,52 @@ class FDISystem:
             name: test.evaluate(k, residuals[name], state.excluded)
             for name, test in self.tests.items()
         }
-        zero = np.zeros(B, dtype=bool)
-        alarm_c = outcomes["controller"].alarm if "controller" in outcomes else zero
-        alarm_p = outcomes["proprioceptive"].alarm if "proprioceptive" in outcomes else zero
-        alarm_v = outcomes["visual"].alarm if "visual" in outcomes else zero
-        alarm = alarm_c | alarm_p | alarm_v
-        z_p = outcomes["proprioceptive"].z if "proprioceptive" in outcomes else np.zeros((B, 2 * n))
-        z_v = outcomes["visual"].z if "visual" in outcomes else np.zeros((B, self.m))
-        z_c = outcomes["controller"].z if "controller" in outcomes else np.zeros((B, 2 * n))
-        z_c_cam = z_c[:, 2 * n :] if z_c.shape[1] > 2 * n else np.zeros((B, self.m))
-        norm_p = outcomes["proprioceptive"].normalized if "proprioceptive" in outcomes else zero
-        norm_v = outcomes["visual"].normalized if "visual" in outcomes else zero
+        alarm = np.zeros(B, dtype=bool)
+        for o in outcomes.values():
+            alarm |= o.alarm
         if mode == "test":
             return new_state, FDIStep(outcomes, alarm, none, none.copy(), residuals)
-        sensor, channel, count = isolate(
-            alarm_c,
-            alarm_p,
-            alarm_v,
-            norm_p,
-            norm_v,
-            z_p,
-            z_v,
-            z_c_cam,
-            state.exclusion_count,
-            n,
-            self.settings.isolation,
-        )
-        blocked = k < state.refractory_until
-        sensor = np.where(blocked, NONE, sensor)
-        new_state = replace(new_state, exclusion_count=count)
-        new_state = self._after_isolation(k, new_state, sensor, channel)
+        sensor, channel, new_state = self._isolation(k, new_state, outcomes, B)
         return new_state, FDIStep(outcomes, alarm, sensor, channel, residuals)
 
-    def _static_step(self, state, new_state, residual, residuals):
-        """The earlier work's detector: ε_sᵀ P_s ε_s > ψ_s per sensor, P_s = I (static)."""
+    def _isolation(self, k: int, state: FDIState, outcomes: dict[str, TestOutcome], B: int):
+        """The shared decision table and, per isolating trial, the shared isolation."""
+        n, m = self.n, self.m
+        zero_b = np.zeros(B, dtype=bool)
+        alarms = np.stack([outcomes[t].alarm if t in outcomes else zero_b for t in TESTS], 1)
+        norms = np.stack(
+            [
+                np.nan_to_num(outcomes[t].normalized) if t in outcomes else np.zeros(B)
+                for t in TESTS
+            ],
+            axis=1,
+        )
+        z_c = outcomes["controller"].z if "controller" in outcomes else np.zeros((B, 2 * n))
+        z_p = outcomes["proprioceptive"].z if "proprioceptive" in outcomes else np.zeros((B, 2 * n))
+        z_v = outcomes["visual"].z if "visual" in outcomes else np.zeros((B, m))
+        counters = state.counters.copy()
+        sensor, channel = decide(
+            k, alarms, norms, z_c, z_p, z_v, counters, n, self.settings.isolation
+        )
+        rows = np.flatnonzero(sensor != NONE)
+        excluded, prec_p, prec_v = state.excluded, state.prec_p.values, state.prec_v.values
+        if rows.size:
+            excluded, prec_p, prec_v = excluded.copy(), prec_p.copy(), prec_v.copy()
+        for b in rows:
+            shared.isolate(excluded[b], prec_p[b], prec_v[b], counters[b], k, int(sensor[b]),
+                           int(channel[b]), self.settings.refractory_steps, n, m)  # fmt: skip
+        state = replace(
+            state,
+            excluded=excluded,
+            prec_p=SensoryPrecision(prec_p, n),
+            prec_v=SensoryPrecision(prec_v, n),
+            counters=counters,
+        )
+        return sensor, channel, state
+
+    def _static_step(self, state: FDIState, residual: Array, residuals: dict[str, Array]):
+        """The earlier work's detector: ε_sᵀ ε_s > ψ_s per sensor (P_s = I, static); the
+        shared decision names the sensor with the largest ratio."""
         n, B = self.n, residual.shape[0]
         r = np.nan_to_num(residual)
         spe = np.stack(
@@ -226,44 +242,19 @@ class FDISystem:
             ],
             axis=1,
         )
-        ratio = spe / np.asarray(self.settings.static_thresholds)
-        alarm_s = ratio > 1.0
-        alarm = alarm_s.any(axis=1)
-        sensor = np.where(alarm, np.argmax(ratio, axis=1), NONE)
+        thresholds = np.asarray(self.settings.static_thresholds, dtype=float)
+        decisions = [shared.static_spe_decision(row, thresholds) for row in spe]
+        alarm = np.array([d[0] for d in decisions], dtype=bool)
+        sensor = np.where(alarm, [d[1] for d in decisions], NONE)
+        ratio = np.array([d[2] for d in decisions], dtype=float)
+        outcome = TestOutcome(spe.sum(1), np.full(B, residual.shape[1]), np.full(B, np.nan),
+                              ratio, alarm, np.zeros_like(r))  # fmt: skip
         channel = np.full(B, WHOLE_SENSOR)
-        outcome = TestOutcome(
-            spe.sum(1),
-            np.full(B, residual.shape[1]),
-            np.full(B, np.nan),
-            ratio.max(axis=1),
-            alarm,
-            np.zeros_like(r),
-        )
-        return new_state, FDIStep({"controller": outcome}, alarm, sensor, channel, residuals)
-
-    def _after_isolation(self, k: int, state: FDIState, sensor: Array, channel: Array) -> FDIState:
-        rows = np.flatnonzero(sensor != NONE)
-        if rows.size == 0:
-            return state
-        excluded = state.excluded.copy()
-        prec_p, prec_v = state.prec_p, state.prec_v
-        for b in rows:
-            chans = self.global_channels(int(sensor[b]), int(channel[b]), whole=False)
-            excluded[b, chans] = True
-            name = SENSOR_NAMES[int(sensor[b])]
-            ch = None if channel[b] == WHOLE_SENSOR else int(channel[b])
-            prec_p = prec_p.with_channel_zeroed(name, ch, trials=b)
-            prec_v = prec_v.with_channel_zeroed(name, ch, trials=b)
-        until = state.refractory_until.copy()
-        until[rows] = k + self.settings.refractory_steps
-        return replace(
-            state, excluded=excluded, prec_p=prec_p, prec_v=prec_v, refractory_until=until
-        )
+        return state, FDIStep({"controller": outcome}, alarm, sensor, channel, residuals)
 
     def global_channels(self, sensor: int, channel: int, whole: bool) -> list[int]:
         """Indices in the stacked residual of one isolated channel (or its whole sensor)."""
-        n, m = self.n, self.m
-        base, width = ((0, n), (n, n), (2 * n, m))[sensor]
+        base, width = shared.sensor_channels(sensor, self.n, self.m)
         if whole or channel == WHOLE_SENSOR:
             return list(range(base, base + width))
         return [base + channel]
@@ -272,11 +263,6 @@ class FDISystem:
 def apply_recovery(
     precision: SensoryPrecision, sensor: Array, channel: Array, mode: str
 ) -> SensoryPrecision:
-    """Eq. (27), P_fs = 0: zero the isolated channel (``"channel"``) or the whole sensor
+    """Recovery, P_fs = 0: zero the isolated channel (``"channel"``) or the whole sensor
     (``"sensor"``, the paper's literal P_yq = 0) in the controlling estimator, per trial."""
-    if mode == "none":
-        return precision
-    for b in np.flatnonzero(sensor != NONE):
-        ch = None if (mode == "sensor" or channel[b] == WHOLE_SENSOR) else int(channel[b])
-        precision = precision.with_channel_zeroed(SENSOR_NAMES[int(sensor[b])], ch, trials=b)
-    return precision
+    return precision.recovered(sensor, channel, mode)

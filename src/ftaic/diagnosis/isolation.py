@@ -1,23 +1,10 @@
-"""Fault isolation from the three residual tests (paper §IV-D, SPEC §9).
+"""Fault isolation from the three residual tests (paper §IV-D,
+docs/conventions.md#isolation-and-recovery), batched over trials for the reference path.
 
-The controlling estimator fuses every sensor; F_p (Eq. 25) uses only the proprioceptive
-sensors and F_v (Eq. 26) only the camera, so a fault of one group cannot reach the other
-group's estimator. The decision at one step, per trial (see docs/fdi.md for the case table):
-
-======  ======  ======  ==============================================================
- C       P       V       decision
-======  ======  ======  ==============================================================
- any     yes     no      proprioceptive: the F_p channel with the largest |z| names the
-                         sensor (encoder j or velocity j) and the channel
- any     no      yes     camera: the F_v channel with the largest |z| if it dominates,
-                         else the whole camera
- any     yes     yes     the test with the larger normalised statistic decides as above
- yes     no      no      camera *by exclusion*, when F_p and F_v stay silent for
-                         ``exclusion_steps`` steps after C's alarm (a camera bias moves
-                         F_v's belief with it, so F_v cannot see it; only the fusion can,
-                         and F_p gets that long to confirm a proprioceptive fault instead)
- no      no      no      healthy
-======  ======  ======  ==============================================================
+The controlling estimator fuses every sensor; F_p uses only the proprioceptive sensors and
+F_v only the camera, so a fault of one group cannot reach the other group's estimator. The
+decision table (docs/fdi.md) is written once, in :mod:`ftaic.diagnosis.decision`, and
+compiled; these functions apply it trial by trial.
 """
 
 from __future__ import annotations
@@ -26,31 +13,61 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ftaic.diagnosis import decision as shared
 from ftaic.robots.base import Array
+from ftaic.vocabulary import NO_SENSOR, SENSORS, WHOLE_SENSOR
 
-SENSOR_CODES = {0: "encoder", 1: "velocity", 2: "camera"}
-NONE = -1
-WHOLE_SENSOR = -1
+SENSOR_CODES = dict(enumerate(SENSORS))
+NONE = NO_SENSOR
+__all__ = ["NONE", "WHOLE_SENSOR", "IsolationSettings", "decide", "dominant_channel", "isolate"]
 
 
 @dataclass(frozen=True)
 class IsolationSettings:
+    """Steps F_p and F_v get to confirm a controller alarm before the camera is isolated by
+    exclusion, and the |z| ratio by which one camera axis must dominate to be named alone."""
+
     exclusion_steps: int = 10
     dominance: float = 3.0
 
 
 def dominant_channel(z: Array, dominance: float) -> Array:
-    """Index of the channel with the largest |z| if it exceeds every other by ``dominance``×,
-    else WHOLE_SENSOR; z is (B, c)."""
-    a = np.abs(z)
-    best = np.argmax(a, axis=1)
-    if z.shape[1] == 1:
-        return best
-    top = np.take_along_axis(a, best[:, None], axis=1)[:, 0]
-    masked = a.copy()
-    masked[np.arange(len(best)), best] = -np.inf
-    second = masked.max(axis=1)
-    return np.where(top >= dominance * second, best, WHOLE_SENSOR)
+    """Per trial the channel with the largest |z| if it exceeds every other by
+    ``dominance``×, else WHOLE_SENSOR; z is (B, c)."""
+    z = np.ascontiguousarray(z, dtype=float)
+    return np.array([shared.dominant_channel(row, z.shape[1], dominance) for row in z])
+
+
+def decide(
+    k: int,
+    alarms: Array,
+    norms: Array,
+    z_c: Array,
+    z_p: Array,
+    z_v: Array,
+    counters: Array,
+    n: int,
+    settings: IsolationSettings,
+) -> tuple[Array, Array]:
+    """The decision table at step k for B trials: ``alarms``, ``norms`` (B, 3) per test
+    (NaN → 0), the tests' z-scores (``z_c`` the controller's, all its channels), and the
+    trials' :data:`~ftaic.diagnosis.decision.COUNTERS` (updated). Returns (sensor, channel),
+    sensor NONE where nothing is isolated."""
+    B, m = alarms.shape[0], z_v.shape[1]
+    D = 2 * n + m
+    sensor, channel = np.full(B, NONE), np.full(B, WHOLE_SENSOR)
+    c_camera = z_c.shape[1] > 2 * n
+    for b in range(B):
+        z = np.zeros((3, D))
+        z[0, : z_c.shape[1]], z[1, : 2 * n], z[2, :m] = z_c[b], z_p[b], z_v[b]
+        work = shared.DecisionWork(z, np.zeros(3), np.ascontiguousarray(norms[b], dtype=float),
+                            np.ones(3), np.ones(3, dtype=np.bool_),
+                            np.ascontiguousarray(alarms[b], dtype=np.bool_), np.zeros(m),
+                            np.zeros(3))  # fmt: skip
+        sensor[b], channel[b] = shared.isolation_decision(
+            work, counters[b], k, n, m, settings.exclusion_steps, settings.dominance, c_camera
+        )
+    return sensor, channel
 
 
 def isolate(
@@ -66,28 +83,14 @@ def isolate(
     n: int,
     settings: IsolationSettings,
 ) -> tuple[Array, Array, Array]:
-    """One step of the decision table. Returns (sensor code, channel, new exclusion count),
-    with sensor NONE where nothing is isolated this step; all (B,)."""
+    """One step of the decision table without the refractory rest. Returns (sensor code,
+    channel, new exclusion count), with sensor NONE where nothing is isolated; all (B,)."""
     B = alarm_c.shape[0]
-    sensor = np.full(B, NONE)
-    channel = np.full(B, WHOLE_SENSOR)
-    both = alarm_p & alarm_v
-    prop = (alarm_p & ~alarm_v) | (both & (np.nan_to_num(norm_p) >= np.nan_to_num(norm_v)))
-    vis = (alarm_v & ~alarm_p) | (both & ~prop)
-    if prop.any():
-        ch = np.argmax(np.abs(z_p[prop]), axis=1)
-        sensor[prop] = np.where(ch < n, 0, 1)
-        channel[prop] = np.where(ch < n, ch, ch - n)
-    if vis.any():
-        sensor[vis] = 2
-        channel[vis] = dominant_channel(z_v[vis], settings.dominance)
-    # exclusion_count: steps since C alarmed with F_p and F_v silent (0: nothing pending)
-    silent = ~alarm_p & ~alarm_v
-    pending = exclusion_count > 0
-    count = np.where(silent & (pending | alarm_c), exclusion_count + 1, 0)
-    excl = count > settings.exclusion_steps
-    count = np.where(excl, 0, count)
-    if excl.any():
-        sensor[excl] = 2
-        channel[excl] = dominant_channel(z_c_camera[excl], settings.dominance)
-    return sensor, channel, count
+    counters = shared.new_counters(B)
+    counters["exclusion"] = exclusion_count
+    alarms = np.stack([alarm_c, alarm_p, alarm_v], axis=1)
+    zero = np.zeros(B)
+    norms = np.nan_to_num(np.stack([zero, norm_p, norm_v], axis=1).astype(float))
+    z_c = np.concatenate([np.zeros((B, 2 * n)), z_c_camera], axis=1)
+    sensor, channel = decide(0, alarms, norms, z_c, z_p, z_v, counters, n, settings)
+    return sensor, channel, counters["exclusion"].copy()

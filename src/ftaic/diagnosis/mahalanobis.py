@@ -49,5 +49,5 @@ def mahalanobis_sq(r: Array, mean: Array, chol: Array) -> Array:
 
 
 def mahalanobis(r: Array, mean: Array, chol: Array) -> Array:
-    """The unsquared Mahalanobis distance d_M of Eq. (23)."""
+    """The unsquared Mahalanobis distance d_M = √(d_M²) of :func:`mahalanobis_sq`."""
     return np.sqrt(mahalanobis_sq(r, mean, chol))

@@ -1,4 +1,5 @@
-r"""Moments of healthy residuals, r̄ = E[r] and C_r = Cov[r] (paper §IV-C, SPEC §8).
+r"""Moments of healthy residuals, r̄ = E[r] and C_r = Cov[r] (paper §IV-C,
+docs/conventions.md#fault-detection).
 
 ``"time_varying"``: per step k across healthy Monte Carlo runs (the paper's reading: a time-
 varying ellipsoid). ``"static"``: pooled over all steps and runs. Accumulated streaming, one

@@ -29,7 +29,7 @@ class TestOutcome:
 
 @dataclass
 class ResidualTest:
-    """Alarm when the residual leaves the healthy ellipsoid: d_M² > n_r/α (Eq. 22).
+    """Alarm when the residual leaves the healthy ellipsoid: d_M² > n_r/α.
 
     ``channels`` are the indices of this test's residual in the stacked residual
     [ε_yq, ε_yq̇, ε_yv]; ``level`` ≥ 1 raises the threshold for run-level control.
@@ -41,20 +41,22 @@ class ResidualTest:
     alpha: float
     form: str = "squared"
     level: float = 1.0
-    _chol: Array = field(init=False, repr=False)
-    _whiten: Array = field(init=False, repr=False)
-    _sd: Array = field(init=False, repr=False)
+    chol: Array = field(init=False, repr=False)
+    whiten: Array = field(init=False, repr=False)
+    sd: Array = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        self._chol = self.moments.cholesky_full()
+        self.chol = self.moments.cholesky_full()
         # L⁻¹ per step, once: then d_M² = ‖L⁻¹(r − r̄)‖² is one product per step
-        d = self._chol.shape[-1]
-        eye = np.broadcast_to(np.eye(d), self._chol.shape)
-        self._whiten = forward_substitution_matrix(self._chol, eye)
-        self._sd = np.sqrt(np.diagonal(self.moments.cov, axis1=-2, axis2=-1))
+        d = self.chol.shape[-1]
+        eye = np.broadcast_to(np.eye(d), self.chol.shape)
+        self.whiten = forward_substitution_matrix(self.chol, eye)
+        self.sd = np.sqrt(np.diagonal(self.moments.cov, axis1=-2, axis2=-1))
 
     def evaluate(self, k: int, residual: Array, excluded: Array | None = None) -> TestOutcome:
-        """Test step k's residuals, (B, D) stacked; ``excluded`` (B, D) drops channels."""
+        """The detection logic, Eq. (22), at step k: alarm when the normalised statistic
+        d_M²/(n_r/α) (the paper-literal form: d_M/(n_r/α)) exceeds the level. ``residual``
+        (B, D) stacked; ``excluded`` (B, D) drops channels."""
         r = residual[:, list(self.channels)]
         present = np.isfinite(r)
         if excluded is not None:
@@ -64,12 +66,12 @@ class ResidualTest:
         d2 = np.full(B, np.nan)
         full = present.all(axis=1)
         i = 0 if self.moments.kind == "static" else k
-        chol_ok = bool(np.isfinite(self._chol[i, 0, 0]))
+        chol_ok = bool(np.isfinite(self.chol[i, 0, 0]))
         if chol_ok and full.all():
-            z = matvec(self._whiten[i], r - mean)
+            z = matvec(self.whiten[i], r - mean)
             d2 = dot(z, z)
         elif chol_ok and full.any():
-            z = matvec(self._whiten[i], r[full] - mean)
+            z = matvec(self.whiten[i], r[full] - mean)
             d2[full] = dot(z, z)
         partial = ~full & present.any(axis=1)
         if partial.any() or (full.any() and not chol_ok):
@@ -90,5 +92,5 @@ class ResidualTest:
             else:
                 normalized = d2 / (np.maximum(n_r, 1) / self.alpha)
             alarm = np.nan_to_num(normalized, nan=0.0) > self.level
-            zs = np.where(present, (r - mean) / self._sd[i], 0.0)
+            zs = np.where(present, (r - mean) / self.sd[i], 0.0)
         return TestOutcome(d2, n_r, threshold, normalized, alarm, np.nan_to_num(zs))

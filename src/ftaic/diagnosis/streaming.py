@@ -13,8 +13,8 @@ healthy part is before it; a healthy run has ``split = K``):
 
 The combined row's ratio is the largest over the tests (scaling every test's threshold by
 one factor c alarms exactly when it exceeds c), its statistic the largest normalised one.
-The fast path folds each step in as it goes (:func:`ftaic.fast.kernels.stream_step`);
-:func:`summary_from_steps` computes the same from a result's per-step arrays.
+Both paths fold each step in with the same compiled :func:`stream_tests_step`: the fast path
+as it goes, the reference from its per-step record (:func:`summary_from_steps`).
 """
 
 from __future__ import annotations
@@ -23,8 +23,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ftaic.jit import hot
+
 FIRST, FIRST_POST, N_PRE, N_POST, T_PRE, T_POST, MAX_PRE, MAX_POST, SWEEP = range(9)
 ROWS = ("controller", "proprioceptive", "visual", "detector")
+DETECTOR = 3  # the row of the detector's combined alarm
 #: default levels s_j of the sweep counts (α' = α/s_j)
 STREAM_SWEEP = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0)
 
@@ -85,43 +88,82 @@ class StreamSummary:
         return StreamSummary(self.values[b : b + 1], self.split, self.sweep, self.tests)
 
 
+@hot
+def stream_step(summ, row, k, split, alarm, ratio, raw, sweep):
+    """Fold one step's alarm, ratio (statistic / its alarm level) and raw normalised
+    statistic into ``summ[row]``; steps before ``split`` count as healthy, a step whose
+    ratio is not finite (nothing tested) is skipped."""
+    post = k >= split
+    if not np.isfinite(ratio):
+        return
+    if alarm:
+        if summ[row, FIRST] < 0:
+            summ[row, FIRST] = k
+        if post and summ[row, FIRST_POST] < 0:
+            summ[row, FIRST_POST] = k
+    S = sweep.shape[0]
+    if post:
+        summ[row, T_POST] += 1
+        summ[row, N_POST] += 1.0 if alarm else 0.0
+        summ[row, MAX_POST] = max(summ[row, MAX_POST], ratio)
+        for j in range(S):
+            if raw > sweep[j]:
+                summ[row, SWEEP + S + j] += 1
+    else:
+        summ[row, T_PRE] += 1
+        summ[row, N_PRE] += 1.0 if alarm else 0.0
+        summ[row, MAX_PRE] = max(summ[row, MAX_PRE], ratio)
+        for j in range(S):
+            if raw > sweep[j]:
+                summ[row, SWEEP + j] += 1
+
+
+@hot
+def stream_tests_step(summ, k, split, sweep, normalized, levels, alarms, active, alarm):
+    """Fold step k of every active test (rows 0–2: its alarm, ratio normalized / level and
+    normalised statistic) and of the detector (``alarm``; the largest finite ratio and
+    statistic over the tests) into one trial's summary ``summ`` (4, columns)."""
+    ratio_all, raw_all, any_finite = -np.inf, -np.inf, False
+    for t in range(3):
+        if not active[t]:
+            continue
+        ratio = normalized[t] / levels[t]
+        stream_step(summ, t, k, split, alarms[t], ratio, normalized[t], sweep)
+        if np.isfinite(ratio):
+            any_finite = True
+            ratio_all = max(ratio_all, ratio)
+            raw_all = max(raw_all, normalized[t])
+    if any_finite:
+        stream_step(summ, DETECTOR, k, split, alarm, ratio_all, raw_all, sweep)
+
+
+@hot
+def fold_steps_into(summ, split, sweep, normalized, levels, test_alarm, active, alarm):
+    """A trial's summary from its per-step record: ``normalized``, ``test_alarm`` (3, K)
+    per test, ``alarm`` (K,) the detector's (the reference path's :func:`summary_from_steps`)."""
+    for k in range(alarm.shape[0]):
+        stream_tests_step(
+            summ, k, split, sweep, normalized[:, k], levels, test_alarm[:, k], active, alarm[k]
+        )
+
+
 def summary_from_steps(
-    extra: dict, levels: dict[str, float], split: int, sweep: np.ndarray
+    normalized: np.ndarray,
+    test_alarm: np.ndarray,
+    alarm: np.ndarray,
+    levels: np.ndarray,
+    active: np.ndarray,
+    split: int,
+    sweep: np.ndarray,
+    tests: tuple[str, ...],
 ) -> StreamSummary:
-    """The :class:`StreamSummary` of a result's per-step arrays (``alarm_<test>``,
-    ``norm_<test>``, ``alarm``); ``levels`` maps each test to its alarm level."""
-    tests = tuple(levels)
-    B, K = extra["alarm"].shape
+    """The :class:`StreamSummary` of per-step arrays, ``normalized``/``test_alarm`` (B, 3, K)
+    (rows: controller, proprioceptive, visual), the detector's ``alarm`` (B, K), each test's
+    alarm ``levels`` (3,) and which tests are ``active`` (3,)."""
+    B = alarm.shape[0]
     out = empty_summary(B, sweep.size)
-    steps = np.arange(K)
-    combined_ratio = np.full((B, K), -np.inf)
-    combined_raw = np.full((B, K), -np.inf)
-    for name in tests:
-        raw = extra[f"norm_{name}"]
-        ratio = raw / levels[name]
-        _fold(out[:, ROWS.index(name)], extra[f"alarm_{name}"], ratio, raw, split, sweep, steps)
-        finite = np.isfinite(ratio)
-        combined_ratio = np.where(finite, np.fmax(combined_ratio, ratio), combined_ratio)
-        combined_raw = np.where(finite, np.fmax(combined_raw, raw), combined_raw)
-    combined_ratio[np.isneginf(combined_ratio)] = np.nan
-    _fold(out[:, 3], extra["alarm"], combined_ratio, combined_raw, split, sweep, steps)
+    norm = np.ascontiguousarray(normalized, dtype=float)
+    flags = np.ascontiguousarray(test_alarm, dtype=np.bool_)
+    for b in range(B):
+        fold_steps_into(out[b], split, sweep, norm[b], levels, flags[b], active, alarm[b])
     return StreamSummary(out, split, sweep, tests)
-
-
-def _fold(row, alarm, ratio, raw, split, sweep, steps) -> None:
-    tested = np.isfinite(ratio)
-    alarm = alarm & tested
-    for b in range(alarm.shape[0]):
-        hits = np.flatnonzero(alarm[b])
-        row[b, FIRST] = hits[0] if hits.size else -1
-        post_hits = hits[hits >= split]
-        row[b, FIRST_POST] = post_hits[0] if post_hits.size else -1
-    for post, sl in ((False, steps < split), (True, steps >= split)):
-        t = tested[:, sl]
-        row[:, N_POST if post else N_PRE] = alarm[:, sl].sum(axis=1)
-        row[:, T_POST if post else T_PRE] = t.sum(axis=1)
-        r = np.where(t, ratio[:, sl], -np.inf)
-        row[:, MAX_POST if post else MAX_PRE] = r.max(axis=1, initial=-np.inf)
-        lo = SWEEP + (sweep.size if post else 0)
-        for j, s in enumerate(sweep):
-            row[:, lo + j] = (t & (raw[:, sl] > s)).sum(axis=1)

@@ -1,12 +1,12 @@
-r"""Detection thresholds (paper §IV-C, SPEC §8).
+r"""Detection thresholds (paper §IV-C, docs/conventions.md#fault-detection).
 
-The multivariate Chebyshev inequality, Eq. (24) (Chen 2007), bounds the squared distance:
+The multivariate Chebyshev inequality (Chen 2007) bounds the squared distance:
 
 .. math:: \Pr\big[d_M^2(r) \ge t\big] \le \frac{n_r}{t}
           \quad\Rightarrow\quad \Pr\big[d_M^2 > n_r/\alpha\big] \le \alpha
 
-``threshold_form = "squared"`` (default) alarms when d_M² > n_r/α. The paper's text, Eq. (22),
-compares the *unsquared* d_M with n/α (``"paper_literal"``), i.e. d_M² > (n/α)²: a far more
+``threshold_form = "squared"`` (default) alarms when d_M² > n_r/α. The paper's detection
+logic (:meth:`ftaic.diagnosis.residual_test.ResidualTest.evaluate`) as printed compares the *unsquared* d_M with n/α (``"paper_literal"``), i.e. d_M² > (n/α)²: a far more
 conservative test, whose Chebyshev false-alarm bound is n_r/(n_r/α)² = α²/n_r.
 """
 
@@ -20,7 +20,8 @@ THRESHOLD_FORMS = ("squared", "paper_literal")
 
 
 def chebyshev_bound(n_r: Array | int, alpha: float) -> Array:
-    """The Chebyshev threshold n_r/α on the squared distance, Eq. (22) read with d_M²."""
+    r"""The multivariate Chebyshev threshold on the squared distance, Eq. (24):
+    :math:`\Pr[d_M^2 \ge n_r/\alpha] \le \alpha`, i.e. the bound n_r/α."""
     return np.asarray(n_r, dtype=float) / alpha
 
 

@@ -1,11 +1,11 @@
-"""A serial chain of revolute joints for the compiled loop: the Pinocchio robot's kinematic
-tree packed into one float vector, and its dynamics and kinematics on it.
+"""A serial chain of revolute joints for the compiled loop: what Pinocchio parsed from the
+URDF, packed once into a :class:`~ftaic.fast.layouts.Chain`, and the textbook recursions on it.
 
-Pinocchio cannot be called from compiled code, so the fast path takes what Pinocchio parsed
-from the URDF (each joint's placement in its parent, axis, inertia, damping and armature, and
-the end-effector frame) once, in :func:`pack_chain`, and evaluates the textbook recursions on
-it (Featherstone, *Rigid Body Dynamics Algorithms*, 2008; Pinocchio's conventions: spatial
-vectors linear part first, each joint's quantities in its own frame):
+Pinocchio cannot be called from compiled code, so :func:`pack_chain` takes each joint's
+placement in its parent, axis, inertia, damping and armature, and the end-effector frame,
+and these functions evaluate (Featherstone, *Rigid Body Dynamics Algorithms*, 2008;
+Pinocchio's conventions: spatial vectors linear part first, each joint's quantities in its
+own frame):
 
 - RNEA, τ = M(q) q̈ + C(q, q̇) q̇ + G(q) (+ armature q̈), :func:`chain_rnea_into`;
 - M(q) column by column as RNEA(q, 0, e_j) without gravity, :func:`chain_mass_matrix_into`;
@@ -14,13 +14,8 @@ vectors linear part first, each joint's quantities in its own frame):
   :func:`chain_end_effector_into`.
 
 Every one is checked against Pinocchio (``pin.rnea``, ``crba``, ``aba``, frame kinematics) at
-random states in ``tests/test_fast_chain.py``. The vector also holds the chain's work space
-(the recursions allocate nothing), so each trial uses its own copy (``kernels.own_robot``).
-
-Layout of ``rp`` (``rp[0] = 1`` marks a chain; the planar arm is ``rp[0] = 0``):
-header ``[1, n, gx, gy, gz, frame joint]``, then per joint (``JOINT`` floats) the placement
-rotation (row-major) and translation, axis, mass, centre of mass, rotational inertia about
-it (row-major), damping, armature; then the frame's rotation, translation; then work space.
+random states in ``tests/test_panda.py`` (``test_compiled_chain_equals_pinocchio``). The
+recursions write into a trial's own :class:`~ftaic.fast.workspace.ChainWork`.
 """
 
 from __future__ import annotations
@@ -29,99 +24,66 @@ import math
 
 import numpy as np
 
-from ftaic.fast.jit import hot
+from ftaic.fast.layouts import JOINT, Chain
+from ftaic.jit import hot
 
-CHAIN = 1.0
-HEADER = 6
-JOINT = 30  # R 9, p 3, axis 3, mass 1, com 3, inertia 9, damping 1, armature 1
-FRAME = 12  # R 9, p 3
-BODY = 42  # work per joint: R 9, p 3, w 3, v 3, alpha 3, a 3, f 3, n 3, oR 9, op 3
-VECTORS = 16  # work vectors of length n
+#: rows of ChainWork.vectors (length-n work vectors)
+ZEROS, UNIT, COLUMN, NLE, RHS, DDQ, K1V, K2V, K3V, K4V, K2Q, K3Q, K4Q, Q_STAGE = range(14)
+VECTORS = 14
 
 
-def pack_chain(robot) -> np.ndarray:  # noqa: ANN001 - a PinocchioRobot
-    """The chain vector of a :class:`~ftaic.robots.pinocchio_robot.PinocchioRobot`, or a
+def pack_chain(robot) -> Chain:  # noqa: ANN001 - a PinocchioRobot
+    """The chain of a :class:`~ftaic.robots.pinocchio_robot.PinocchioRobot`, or a
     ``ValueError`` naming what the compiled path cannot run (a tree, a non-revolute joint)."""
-    model = robot._model
+    model = robot.pinocchio_model
     n = int(model.nv)
-    parents = list(model.parents)
-    if parents != [0] + list(range(n)):
+    if list(model.parents) != [0] + list(range(n)):
         raise ValueError("the fast path runs serial chains (each joint's parent the previous)")
     if model.nq != n:
         raise ValueError("the fast path runs revolute joints (nq = nv)")
     axes = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0)}
     axes["JointModelRZ"] = (0.0, 0.0, 1.0)
-    frame = model.frames[robot._frame]
+    frame = model.frames[robot.frame_id]
     parent = int(frame.parentJoint if hasattr(frame, "parentJoint") else frame.parent)
     if parent < 1:
         raise ValueError("the fast path needs an end-effector frame on a moving joint")
-    size = HEADER + JOINT * n + FRAME + BODY * n + 2 * n * n + VECTORS * n
-    rp = np.zeros(size)
-    rp[0], rp[1] = CHAIN, n
-    rp[2:5] = np.asarray(model.gravity.linear, dtype=float)
-    rp[5] = parent - 1
-    for i in range(n):
-        joint = model.joints[i + 1]
-        name = joint.shortname()
+    names = [model.joints[i + 1].shortname() for i in range(n)]
+    for name in names:
         if name not in axes:
             raise ValueError(f"the fast path runs revolute joints about x, y or z (got {name})")
-        place, inertia = model.jointPlacements[i + 1], model.inertias[i + 1]
-        o = HEADER + JOINT * i
-        rp[o : o + 9] = np.asarray(place.rotation).ravel()
-        rp[o + 9 : o + 12] = np.asarray(place.translation)
-        rp[o + 12 : o + 15] = axes[name]
-        rp[o + 15] = inertia.mass
-        rp[o + 16 : o + 19] = np.asarray(inertia.lever)
-        rp[o + 19 : o + 28] = np.asarray(inertia.inertia).ravel()
-        rp[o + 28] = model.damping[i]
-        rp[o + 29] = model.armature[i]
-    o = HEADER + JOINT * n
-    rp[o : o + 9] = np.asarray(frame.placement.rotation).ravel()
-    rp[o + 9 : o + 12] = np.asarray(frame.placement.translation)
-    return rp
+    joints = np.zeros(n, dtype=JOINT)
+    for i, name in enumerate(names):
+        place, body = model.jointPlacements[i + 1], model.inertias[i + 1]
+        joints[i] = (np.asarray(place.rotation), np.asarray(place.translation), axes[name],
+                     body.mass, np.asarray(body.lever), np.asarray(body.inertia),
+                     model.damping[i], model.armature[i])  # fmt: skip
+    return Chain(
+        n=n,
+        frame_joint=parent - 1,
+        gravity=np.asarray(model.gravity.linear, dtype=float).copy(),
+        joints=joints,
+        frame_rotation=np.asarray(frame.placement.rotation, dtype=float).copy(),
+        frame_translation=np.asarray(frame.placement.translation, dtype=float).copy(),
+    )
 
 
-# -- offsets ------------------------------------------------------------------------------
-
-
-@hot
-def _joint(i):
-    return HEADER + JOINT * i
+# -- 3-vector algebra ---------------------------------------------------------------------
 
 
 @hot
-def _body(n, i):
-    return HEADER + JOINT * n + FRAME + BODY * i
-
-
-@hot
-def _matrices(n):
-    return HEADER + JOINT * n + FRAME + BODY * n
-
-
-@hot
-def _vector(n, j):
-    """Start of work vector j (of length n)."""
-    return _matrices(n) + 2 * n * n + j * n
-
-
-# -- 3-vector algebra on slices of rp ------------------------------------------------------
-
-
-@hot
-def _rot_t(rp, r, x, o):
-    """rp[o:o+3] = Rᵀ x with R = rp[r:r+9] (row-major), x a 3-tuple."""
+def _rot_t_into(R, x0, x1, x2, out):
+    """out = Rᵀ x for a 3 × 3 R."""
     for c in range(3):
-        rp[o + c] = rp[r + c] * x[0] + rp[r + 3 + c] * x[1] + rp[r + 6 + c] * x[2]
+        out[c] = R[0, c] * x0 + R[1, c] * x1 + R[2, c] * x2
 
 
 @hot
-def _rot(rp, r, x0, x1, x2):
-    """R x with R = rp[r:r+9] (row-major)."""
+def _rot(R, x0, x1, x2):
+    """R x for a 3 × 3 R."""
     return (
-        rp[r] * x0 + rp[r + 1] * x1 + rp[r + 2] * x2,
-        rp[r + 3] * x0 + rp[r + 4] * x1 + rp[r + 5] * x2,
-        rp[r + 6] * x0 + rp[r + 7] * x1 + rp[r + 8] * x2,
+        R[0, 0] * x0 + R[0, 1] * x1 + R[0, 2] * x2,
+        R[1, 0] * x0 + R[1, 1] * x1 + R[1, 2] * x2,
+        R[2, 0] * x0 + R[2, 1] * x1 + R[2, 2] * x2,
     )
 
 
@@ -134,13 +96,12 @@ def _cross(a0, a1, a2, b0, b1, b2):
 
 
 @hot
-def chain_placements(rp, q):
+def chain_placements(chain, work, q):
     """Each joint's pose in its parent at q: R_i = R_placement Rot(axis_i, q_i) (Rodrigues),
-    p_i = p_placement, into the work space."""
-    n = int(rp[1])
-    for i in range(n):
-        o, b = _joint(i), _body(n, i)
-        ax, ay, az = rp[o + 12], rp[o + 13], rp[o + 14]
+    p_i = p_placement, into the bodies' R and p."""
+    for i in range(chain.n):
+        J, B = chain.joints[i], work.bodies[i]
+        ax, ay, az = J.axis[0], J.axis[1], J.axis[2]
         s, c = math.sin(q[i]), math.cos(q[i])
         t = 1.0 - c
         rot = (
@@ -158,54 +119,58 @@ def chain_placements(rp, q):
             for col in range(3):
                 acc = 0.0
                 for k in range(3):
-                    acc += rp[o + 3 * r + k] * rot[3 * k + col]
-                rp[b + 3 * r + col] = acc
+                    acc += J.rotation[r, k] * rot[3 * k + col]
+                B.R[r, col] = acc
         for c3 in range(3):
-            rp[b + 9 + c3] = rp[o + 9 + c3]
+            B.p[c3] = J.translation[c3]
 
 
 @hot
-def chain_end_effector_into(rp, q, want_jac, p, J):
-    """The end-effector frame's origin in the world, p (3,), and if asked its Jacobian
-    J[:, k] = z_k × (p − o_k) (world-aligned, the first ``J.shape[0]`` rows)."""
-    n = int(rp[1])
-    chain_placements(rp, q)
-    for i in range(n):
-        b = _body(n, i)
+def _world_poses(chain, work):
+    """Each joint's frame in the world (the bodies' oR, op) from the placements."""
+    for i in range(chain.n):
+        B = work.bodies[i]
         if i == 0:
-            for k in range(9):
-                rp[b + 30 + k] = rp[b + k]
-            for k in range(3):
-                rp[b + 39 + k] = rp[b + 9 + k]
+            for r in range(3):
+                for col in range(3):
+                    B.oR[r, col] = B.R[r, col]
+                B.op[r] = B.p[r]
             continue
-        a = _body(n, i - 1)
+        A = work.bodies[i - 1]
         for r in range(3):
             for col in range(3):
                 acc = 0.0
                 for k in range(3):
-                    acc += rp[a + 30 + 3 * r + k] * rp[b + 3 * k + col]
-                rp[b + 30 + 3 * r + col] = acc
-        x0, x1, x2 = _rot(rp, a + 30, rp[b + 9], rp[b + 10], rp[b + 11])
-        rp[b + 39] = rp[a + 39] + x0
-        rp[b + 40] = rp[a + 40] + x1
-        rp[b + 41] = rp[a + 41] + x2
-    j = int(rp[5])
-    b, f = _body(n, j), HEADER + JOINT * n
-    x0, x1, x2 = _rot(rp, b + 30, rp[f + 9], rp[f + 10], rp[f + 11])
-    p0, p1, p2 = rp[b + 39] + x0, rp[b + 40] + x1, rp[b + 41] + x2
+                    acc += A.oR[r, k] * B.R[k, col]
+                B.oR[r, col] = acc
+        x0, x1, x2 = _rot(A.oR, B.p[0], B.p[1], B.p[2])
+        B.op[0] = A.op[0] + x0
+        B.op[1] = A.op[1] + x1
+        B.op[2] = A.op[2] + x2
+
+
+@hot
+def chain_end_effector_into(chain, work, q, want_jac, p, J):
+    """The end-effector frame's origin in the world, p (3,), and if asked its Jacobian
+    J[:, k] = z_k × (p − o_k) (world-aligned, the first ``J.shape[0]`` rows)."""
+    chain_placements(chain, work, q)
+    _world_poses(chain, work)
+    j = chain.frame_joint
+    F, f = work.bodies[j], chain.frame_translation
+    x0, x1, x2 = _rot(F.oR, f[0], f[1], f[2])
+    p0, p1, p2 = F.op[0] + x0, F.op[1] + x1, F.op[2] + x2
     p[0], p[1], p[2] = p0, p1, p2
     if not want_jac:
         return
     rows = J.shape[0]
-    for k in range(n):
+    for k in range(chain.n):
         if k > j:
             for r in range(rows):
                 J[r, k] = 0.0
             continue
-        bk, ok = _body(n, k), _joint(k)
-        z0, z1, z2 = _rot(rp, bk + 30, rp[ok + 12], rp[ok + 13], rp[ok + 14])
-        c0, c1, c2 = _cross(z0, z1, z2, p0 - rp[bk + 39], p1 - rp[bk + 40], p2 - rp[bk + 41])
-        col = (c0, c1, c2)
+        ax, B = chain.joints[k].axis, work.bodies[k]
+        z0, z1, z2 = _rot(B.oR, ax[0], ax[1], ax[2])
+        col = _cross(z0, z1, z2, p0 - B.op[0], p1 - B.op[1], p2 - B.op[2])
         for r in range(rows):
             J[r, k] = col[r]
 
@@ -214,164 +179,182 @@ def chain_end_effector_into(rp, q, want_jac, p, J):
 
 
 @hot
-def _rnea_placed(rp, dq, ddq, gravity, tau):
-    """RNEA on the placements already in the work space (:func:`chain_placements`)."""
-    n = int(rp[1])
-    gx, gy, gz = (rp[2], rp[3], rp[4]) if gravity else (0.0, 0.0, 0.0)
-    for i in range(n):
-        o, b = _joint(i), _body(n, i)
-        if i == 0:
-            w, v, al, a = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (-gx, -gy, -gz)
-        else:
-            c = _body(n, i - 1)
-            w = (rp[c + 12], rp[c + 13], rp[c + 14])
-            v = (rp[c + 15], rp[c + 16], rp[c + 17])
-            al = (rp[c + 18], rp[c + 19], rp[c + 20])
-            a = (rp[c + 21], rp[c + 22], rp[c + 23])
-        px, py, pz = rp[b + 9], rp[b + 10], rp[b + 11]
-        ax, ay, az = rp[o + 12], rp[o + 13], rp[o + 14]
-        # velocity: v_i = X_i v_parent + S q̇
-        t0, t1, t2 = _cross(w[0], w[1], w[2], px, py, pz)
-        _rot_t(rp, b, w, b + 12)
-        _rot_t(rp, b, (v[0] + t0, v[1] + t1, v[2] + t2), b + 15)
-        wp0, wp1, wp2 = rp[b + 12], rp[b + 13], rp[b + 14]  # R_iᵀ ω_parent
-        rp[b + 12] += ax * dq[i]
-        rp[b + 13] += ay * dq[i]
-        rp[b + 14] += az * dq[i]
-        # acceleration: a_i = X_i a_parent + S q̈ + v_i ×m S q̇
-        t0, t1, t2 = _cross(al[0], al[1], al[2], px, py, pz)
-        _rot_t(rp, b, al, b + 18)
-        _rot_t(rp, b, (a[0] + t0, a[1] + t1, a[2] + t2), b + 21)
-        s0, s1, s2 = ax * dq[i], ay * dq[i], az * dq[i]
-        c0, c1, c2 = _cross(wp0, wp1, wp2, s0, s1, s2)
-        rp[b + 18] += ax * ddq[i] + c0
-        rp[b + 19] += ay * ddq[i] + c1
-        rp[b + 20] += az * ddq[i] + c2
-        c0, c1, c2 = _cross(rp[b + 15], rp[b + 16], rp[b + 17], s0, s1, s2)
-        rp[b + 21] += c0
-        rp[b + 22] += c1
-        rp[b + 23] += c2
-        # force: f_i = I a_i + v_i ×* I v_i, I v = [m (v − c × ω), I_c ω + c × lin]
-        mass = rp[o + 15]
-        cx, cy, cz = rp[o + 16], rp[o + 17], rp[o + 18]
-        fi = (0.0, 0.0, 0.0)
-        ni = (0.0, 0.0, 0.0)
-        for which in range(2):
-            lo = b + (21 if which == 0 else 15)
-            ao = b + (18 if which == 0 else 12)
-            l0, l1, l2 = rp[lo], rp[lo + 1], rp[lo + 2]
-            o0, o1, o2 = rp[ao], rp[ao + 1], rp[ao + 2]
-            k0, k1, k2 = _cross(cx, cy, cz, o0, o1, o2)
-            h0, h1, h2 = mass * (l0 - k0), mass * (l1 - k1), mass * (l2 - k2)
-            i0 = rp[o + 19] * o0 + rp[o + 20] * o1 + rp[o + 21] * o2
-            i1 = rp[o + 22] * o0 + rp[o + 23] * o1 + rp[o + 24] * o2
-            i2 = rp[o + 25] * o0 + rp[o + 26] * o1 + rp[o + 27] * o2
-            e0, e1, e2 = _cross(cx, cy, cz, h0, h1, h2)
-            g0, g1, g2 = i0 + e0, i1 + e1, i2 + e2
-            if which == 0:
-                fi, ni = (h0, h1, h2), (g0, g1, g2)
-            else:  # v ×* (h, g) = (ω × h, v × h + ω × g)
-                w0, w1, w2 = rp[b + 12], rp[b + 13], rp[b + 14]
-                x0, x1, x2 = _cross(w0, w1, w2, h0, h1, h2)
-                y0, y1, y2 = _cross(l0, l1, l2, h0, h1, h2)
-                z0, z1, z2 = _cross(w0, w1, w2, g0, g1, g2)
-                fi = (fi[0] + x0, fi[1] + x1, fi[2] + x2)
-                ni = (ni[0] + y0 + z0, ni[1] + y1 + z1, ni[2] + y2 + z2)
-        rp[b + 24], rp[b + 25], rp[b + 26] = fi
-        rp[b + 27], rp[b + 28], rp[b + 29] = ni
-    for i in range(n - 1, -1, -1):
-        o, b = _joint(i), _body(n, i)
-        tau[i] = rp[o + 12] * rp[b + 27] + rp[o + 13] * rp[b + 28] + rp[o + 14] * rp[b + 29]
-        tau[i] += rp[o + 29] * ddq[i]
-        if i > 0:  # f_parent += X_iᵀ f_i: (R f, R n + p × R f)
-            c = _body(n, i - 1)
-            f0, f1, f2 = _rot(rp, b, rp[b + 24], rp[b + 25], rp[b + 26])
-            n0, n1, n2 = _rot(rp, b, rp[b + 27], rp[b + 28], rp[b + 29])
-            x0, x1, x2 = _cross(rp[b + 9], rp[b + 10], rp[b + 11], f0, f1, f2)
-            rp[c + 24] += f0
-            rp[c + 25] += f1
-            rp[c + 26] += f2
-            rp[c + 27] += n0 + x0
-            rp[c + 28] += n1 + x1
-            rp[c + 29] += n2 + x2
+def _forward_pass_joint(chain, work, i, dq, ddq, gravity):
+    """Joint i's velocity v_i = X_i v_parent + S q̇ and acceleration a_i = X_i a_parent +
+    S q̈ + v_i ×m S q̇ (the body's w/v angular/linear velocity, alpha/acc acceleration)."""
+    if i == 0:
+        g = chain.gravity
+        gx, gy, gz = (g[0], g[1], g[2]) if gravity else (0.0, 0.0, 0.0)
+        w, v, al, a = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (-gx, -gy, -gz)
+    else:
+        P = work.bodies[i - 1]
+        w = (P.w[0], P.w[1], P.w[2])
+        v = (P.v[0], P.v[1], P.v[2])
+        al = (P.alpha[0], P.alpha[1], P.alpha[2])
+        a = (P.acc[0], P.acc[1], P.acc[2])
+    B, ax = work.bodies[i], chain.joints[i].axis
+    px, py, pz = B.p[0], B.p[1], B.p[2]
+    ax, ay, az = ax[0], ax[1], ax[2]
+    t0, t1, t2 = _cross(w[0], w[1], w[2], px, py, pz)
+    _rot_t_into(B.R, w[0], w[1], w[2], B.w)
+    _rot_t_into(B.R, v[0] + t0, v[1] + t1, v[2] + t2, B.v)
+    wp0, wp1, wp2 = B.w[0], B.w[1], B.w[2]  # R_iᵀ ω_parent
+    B.w[0] += ax * dq[i]
+    B.w[1] += ay * dq[i]
+    B.w[2] += az * dq[i]
+    t0, t1, t2 = _cross(al[0], al[1], al[2], px, py, pz)
+    _rot_t_into(B.R, al[0], al[1], al[2], B.alpha)
+    _rot_t_into(B.R, a[0] + t0, a[1] + t1, a[2] + t2, B.acc)
+    s0, s1, s2 = ax * dq[i], ay * dq[i], az * dq[i]
+    c0, c1, c2 = _cross(wp0, wp1, wp2, s0, s1, s2)
+    B.alpha[0] += ax * ddq[i] + c0
+    B.alpha[1] += ay * ddq[i] + c1
+    B.alpha[2] += az * ddq[i] + c2
+    c0, c1, c2 = _cross(B.v[0], B.v[1], B.v[2], s0, s1, s2)
+    B.acc[0] += c0
+    B.acc[1] += c1
+    B.acc[2] += c2
 
 
 @hot
-def chain_rnea_into(rp, q, dq, ddq, gravity, tau):
+def _body_force_joint(chain, work, i):
+    """f_i = I a_i + v_i ×* I v_i with I v = [m (v − c × ω), I_c ω + c × lin]."""
+    J, B = chain.joints[i], work.bodies[i]
+    mass, In = J.mass, J.inertia
+    cx, cy, cz = J.com[0], J.com[1], J.com[2]
+    fi = (0.0, 0.0, 0.0)
+    ni = (0.0, 0.0, 0.0)
+    for which in range(2):
+        lin = B.acc if which == 0 else B.v
+        ang = B.alpha if which == 0 else B.w
+        l0, l1, l2 = lin[0], lin[1], lin[2]
+        o0, o1, o2 = ang[0], ang[1], ang[2]
+        k0, k1, k2 = _cross(cx, cy, cz, o0, o1, o2)
+        h0, h1, h2 = mass * (l0 - k0), mass * (l1 - k1), mass * (l2 - k2)
+        i0 = In[0, 0] * o0 + In[0, 1] * o1 + In[0, 2] * o2
+        i1 = In[1, 0] * o0 + In[1, 1] * o1 + In[1, 2] * o2
+        i2 = In[2, 0] * o0 + In[2, 1] * o1 + In[2, 2] * o2
+        e0, e1, e2 = _cross(cx, cy, cz, h0, h1, h2)
+        g0, g1, g2 = i0 + e0, i1 + e1, i2 + e2
+        if which == 0:
+            fi, ni = (h0, h1, h2), (g0, g1, g2)
+        else:  # v ×* (h, g) = (ω × h, v × h + ω × g)
+            w0, w1, w2 = B.w[0], B.w[1], B.w[2]
+            x0, x1, x2 = _cross(w0, w1, w2, h0, h1, h2)
+            y0, y1, y2 = _cross(l0, l1, l2, h0, h1, h2)
+            z0, z1, z2 = _cross(w0, w1, w2, g0, g1, g2)
+            fi = (fi[0] + x0, fi[1] + x1, fi[2] + x2)
+            ni = (ni[0] + y0 + z0, ni[1] + y1 + z1, ni[2] + y2 + z2)
+    B.force[0], B.force[1], B.force[2] = fi
+    B.torque[0], B.torque[1], B.torque[2] = ni
+
+
+@hot
+def _backward_pass(chain, work, ddq, tau):
+    """τ_i = Sᵀ f_i (+ armature q̈_i), then f_parent += X_iᵀ f_i: (R f, R n + p × R f)."""
+    for i in range(chain.n - 1, -1, -1):
+        J, B = chain.joints[i], work.bodies[i]
+        ax, nt = J.axis, B.torque
+        tau[i] = ax[0] * nt[0] + ax[1] * nt[1] + ax[2] * nt[2]
+        tau[i] += J.armature * ddq[i]
+        if i > 0:
+            P = work.bodies[i - 1]
+            f0, f1, f2 = _rot(B.R, B.force[0], B.force[1], B.force[2])
+            n0, n1, n2 = _rot(B.R, nt[0], nt[1], nt[2])
+            x0, x1, x2 = _cross(B.p[0], B.p[1], B.p[2], f0, f1, f2)
+            P.force[0] += f0
+            P.force[1] += f1
+            P.force[2] += f2
+            P.torque[0] += n0 + x0
+            P.torque[1] += n1 + x1
+            P.torque[2] += n2 + x2
+
+
+@hot
+def _rnea_placed(chain, work, dq, ddq, gravity, tau):
+    """RNEA on the placements already in the work space (:func:`chain_placements`)."""
+    for i in range(chain.n):
+        _forward_pass_joint(chain, work, i, dq, ddq, gravity)
+        _body_force_joint(chain, work, i)
+    _backward_pass(chain, work, ddq, tau)
+
+
+@hot
+def chain_rnea_into(chain, work, q, dq, ddq, gravity, tau):
     """τ = M(q) q̈ + C(q, q̇) q̇ + G(q) (G only if ``gravity``), Pinocchio's ``rnea``
     (with the armature on M's diagonal; the damping D q̇ is not included)."""
-    chain_placements(rp, q)
-    _rnea_placed(rp, dq, ddq, gravity, tau)
+    chain_placements(chain, work, q)
+    _rnea_placed(chain, work, dq, ddq, gravity, tau)
 
 
 @hot
-def chain_mass_matrix_into(rp, q, M):
+def chain_mass_matrix_into(chain, work, q, M):
     """M(q) (Pinocchio's ``crba`` with armature): column j is RNEA(q, 0, e_j) without gravity."""
-    n = int(rp[1])
-    zero, unit, col = _vector(n, 0), _vector(n, 1), _vector(n, 2)
-    chain_placements(rp, q)
+    n, vec = chain.n, work.vectors
+    chain_placements(chain, work, q)
     for j in range(n):
-        rp[zero + j] = 0.0
+        vec[ZEROS, j] = 0.0
     for j in range(n):
         for k in range(n):
-            rp[unit + k] = 1.0 if k == j else 0.0
-        _rnea_placed(rp, rp[zero : zero + n], rp[unit : unit + n], False, rp[col : col + n])
+            vec[UNIT, k] = 1.0 if k == j else 0.0
+        _rnea_placed(chain, work, vec[ZEROS], vec[UNIT], False, vec[COLUMN])
         for k in range(n):
-            M[k, j] = rp[col + k]
+            M[k, j] = vec[COLUMN, k]
 
 
 @hot
-def chain_forward_dynamics_into(rp, q, dq, u, ddq):
-    """q̈ = M(q)⁻¹ (u − D q̇ − (C(q, q̇) q̇ + G(q))) by Cholesky (PinocchioRobot.forward_dynamics,
-    which runs ABA on u − D q̇)."""
-    n = int(rp[1])
-    mo = _matrices(n)
-    M = rp[mo : mo + n * n].reshape((n, n))
-    L = rp[mo + n * n : mo + 2 * n * n].reshape((n, n))
-    zero, nle, b = _vector(n, 0), _vector(n, 3), _vector(n, 4)
-    chain_mass_matrix_into(rp, q, M)
-    for j in range(n):
-        rp[zero + j] = 0.0
-    _rnea_placed(rp, dq, rp[zero : zero + n], True, rp[nle : nle + n])
+def _cholesky_solve_into(M, L, b, x):
+    """x = M⁻¹ b by Cholesky M = L Lᵀ (L written), then L y = b and Lᵀ x = y."""
+    n = M.shape[0]
     for i in range(n):
-        rp[b + i] = u[i] - rp[_joint(i) + 28] * dq[i] - rp[nle + i]
-    for i in range(n):  # Cholesky M = L Lᵀ
         for j in range(i + 1):
             acc = M[i, j]
             for k in range(j):
                 acc -= L[i, k] * L[j, k]
             L[i, j] = math.sqrt(acc) if i == j else acc / L[j, j]
-    for i in range(n):  # L y = b
-        acc = rp[b + i]
+    for i in range(n):
+        acc = b[i]
         for k in range(i):
-            acc -= L[i, k] * ddq[k]
-        ddq[i] = acc / L[i, i]
-    for i in range(n - 1, -1, -1):  # Lᵀ x = y
-        acc = ddq[i]
+            acc -= L[i, k] * x[k]
+        x[i] = acc / L[i, i]
+    for i in range(n - 1, -1, -1):
+        acc = x[i]
         for k in range(i + 1, n):
-            acc -= L[k, i] * ddq[k]
-        ddq[i] = acc / L[i, i]
+            acc -= L[k, i] * x[k]
+        x[i] = acc / L[i, i]
 
 
 @hot
-def chain_gravity_into(rp, q, tau):
-    """G(q) = RNEA(q, 0, 0)."""
-    n = int(rp[1])
-    zero = _vector(n, 0)
+def chain_forward_dynamics_into(chain, work, q, dq, u, ddq):
+    """q̈ = M(q)⁻¹ (u − D q̇ − (C(q, q̇) q̇ + G(q))) by Cholesky (PinocchioRobot.forward_dynamics,
+    which runs ABA on u − D q̇)."""
+    n, vec = chain.n, work.vectors
+    chain_mass_matrix_into(chain, work, q, work.M)
     for j in range(n):
-        rp[zero + j] = 0.0
-    z = rp[zero : zero + n]
-    chain_rnea_into(rp, q, z, z, True, tau)
+        vec[ZEROS, j] = 0.0
+    _rnea_placed(chain, work, dq, vec[ZEROS], True, vec[NLE])
+    for i in range(n):
+        vec[RHS, i] = u[i] - chain.joints[i].damping * dq[i] - vec[NLE, i]
+    _cholesky_solve_into(work.M, work.L, vec[RHS], ddq)
 
 
 @hot
-def chain_integrate_into(code, rp, q, dq, u, dt, q_out, dq_out):
+def chain_gravity_into(chain, work, q, tau):
+    """G(q) = RNEA(q, 0, 0)."""
+    vec = work.vectors
+    for j in range(chain.n):
+        vec[ZEROS, j] = 0.0
+    chain_rnea_into(chain, work, q, vec[ZEROS], vec[ZEROS], True, tau)
+
+
+@hot
+def chain_integrate_into(chain, work, code, q, dq, u, dt, q_out, dq_out):
     """euler (0), semi_implicit (1), rk4 (2) of robots.integrators for the chain;
     q_out/dq_out may be q/dq."""
-    n = int(rp[1])
-    a = rp[_vector(n, 5) : _vector(n, 5) + n]
+    n, vec = chain.n, work.vectors
     if code == 0 or code == 1:
-        chain_forward_dynamics_into(rp, q, dq, u, a)
+        a = vec[DDQ]
+        chain_forward_dynamics_into(chain, work, q, dq, u, a)
         for i in range(n):
             v = dq[i]
             nv = v + dt * a[i]
@@ -379,27 +362,21 @@ def chain_integrate_into(code, rp, q, dq, u, dt, q_out, dq_out):
             dq_out[i] = nv
         return
     h = 0.5 * dt
-    k1v = rp[_vector(n, 6) : _vector(n, 6) + n]
-    k2v = rp[_vector(n, 7) : _vector(n, 7) + n]
-    k3v = rp[_vector(n, 8) : _vector(n, 8) + n]
-    k4v = rp[_vector(n, 9) : _vector(n, 9) + n]
-    k2q = rp[_vector(n, 10) : _vector(n, 10) + n]
-    k3q = rp[_vector(n, 11) : _vector(n, 11) + n]
-    k4q = rp[_vector(n, 12) : _vector(n, 12) + n]
-    qs = rp[_vector(n, 13) : _vector(n, 13) + n]
-    chain_forward_dynamics_into(rp, q, dq, u, k1v)
+    k1v, k2v, k3v, k4v = vec[K1V], vec[K2V], vec[K3V], vec[K4V]
+    k2q, k3q, k4q, qs = vec[K2Q], vec[K3Q], vec[K4Q], vec[Q_STAGE]
+    chain_forward_dynamics_into(chain, work, q, dq, u, k1v)
     for i in range(n):
         k2q[i] = dq[i] + h * k1v[i]
         qs[i] = q[i] + h * dq[i]
-    chain_forward_dynamics_into(rp, qs, k2q, u, k2v)
+    chain_forward_dynamics_into(chain, work, qs, k2q, u, k2v)
     for i in range(n):
         k3q[i] = dq[i] + h * k2v[i]
         qs[i] = q[i] + h * k2q[i]
-    chain_forward_dynamics_into(rp, qs, k3q, u, k3v)
+    chain_forward_dynamics_into(chain, work, qs, k3q, u, k3v)
     for i in range(n):
         k4q[i] = dq[i] + dt * k3v[i]
         qs[i] = q[i] + dt * k3q[i]
-    chain_forward_dynamics_into(rp, qs, k4q, u, k4v)
+    chain_forward_dynamics_into(chain, work, qs, k4q, u, k4v)
     w = dt / 6.0
     for i in range(n):
         q_out[i] = q[i] + w * (dq[i] + 2 * k2q[i] + 2 * k3q[i] + k4q[i])
@@ -407,14 +384,8 @@ def chain_integrate_into(code, rp, q, dq, u, dt, q_out, dq_out):
 
 
 @hot
-def chain_work_offset(rp, j):
-    """Where work vector j (length n) starts; 14 and 15 are free for callers."""
-    return _vector(int(rp[1]), j)
-
-
-@hot
-def repeat_forward_dynamics(rp, q, dq, u, ddq, count):
+def repeat_forward_dynamics(chain, work, q, dq, u, ddq, count):
     """``count`` calls of :func:`chain_forward_dynamics_into` (the benchmark's per-call cost
     inside compiled code, without Python's call overhead)."""
     for _ in range(count):
-        chain_forward_dynamics_into(rp, q, dq, u, ddq)
+        chain_forward_dynamics_into(chain, work, q, dq, u, ddq)

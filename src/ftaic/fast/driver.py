@@ -1,9 +1,8 @@
-"""Pack a :class:`~ftaic.sim.build.RunSetup` into arrays, run the compiled loop, unpack.
+"""Run a :class:`~ftaic.sim.build.RunSetup` on the compiled loop: pack, allocate, feed noise
+segment by segment on threads, unpack into a :class:`~ftaic.sim.result.SimulationResult`.
 
-``run_batch_fast`` takes the same arguments as :func:`ftaic.sim.closed_loop.run_batch` and
-returns the same :class:`~ftaic.sim.result.SimulationResult`. With ``ukf=UKFSettings(...)``
-it runs the Kalman-filter baseline instead (the reference is
-:func:`ftaic.baselines.ukf_loop.run_ukf_loop`).
+:func:`run_batch_fast` takes the arguments of :func:`ftaic.sim.reference_loop.run_batch`
+and returns the same result (``tests/test_fast_path.py`` holds them equal).
 """
 
 from __future__ import annotations
@@ -12,31 +11,46 @@ import os
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
-from ftaic.baselines.ukf import UKFSettings, nis_threshold
-from ftaic.baselines.ukf_loop import initial_belief
-from ftaic.diagnosis.fdi import TEST_NAMES
-from ftaic.diagnosis.streaming import STREAM_SWEEP, split_step
+from ftaic.diagnosis.decision import new_counters
+from ftaic.diagnosis.streaming import STREAM_SWEEP, StreamSummary, empty_summary, split_step
 from ftaic.errors import ConfigError, NotCalibratedError, NumericalError
-from ftaic.gp import GPCameraModel, TabulatedGP
-from ftaic.inference import AIC, UAIC
-from ftaic.robots import Planar2DOF, Robot
-from ftaic.sensors.camera import DistortedCamera
-from ftaic.sensors.faults import FAULT_KINDS, SENSORS
-from ftaic.sensors.noise import BLOCK_ROWS, child_seed
-from ftaic.sensors.suite import FAULT_NOISE_STREAM, SENSOR_NOISE_STREAM
+from ftaic.fast.layouts import (
+    ControllerState,
+    DetectorOutputs,
+    DetectorState,
+    LoopModel,
+    PlantState,
+    TrajectoryOutputs,
+    TrialOutputs,
+    TrialState,
+)
+from ftaic.fast.pack import pack_model, pack_robot
+from ftaic.seeds import FAULT_NOISE_STREAM, SENSOR_NOISE_STREAM, Seed, child_seed, seed_id
+from ftaic.sensors.injection import freeze_memory
+from ftaic.sensors.noise import BLOCK_ROWS
 from ftaic.sim.build import RunSetup
-from ftaic.sim.result import SimulationResult
+from ftaic.sim.result import DetectorRecord, MonitorRecord, SimulationResult, TestRecord
+from ftaic.vocabulary import TESTS
 
-CHUNK = 64
+CHUNK = 64  # trials per kernel call: bounds one segment's noise (CHUNK × SEGMENT × D)
 SEGMENT = 8 * BLOCK_ROWS  # steps per kernel call: noise is drawn a segment at a time
-MAX_EVENTS = 4096  # isolation events kept per run
-MODES = {"off": 0, "monitor": 1, "test": 2, "on": 3}
-INTEGRATORS = {"euler": 0, "semi_implicit": 1, "rk4": 2}
-TRAJ = ("q", "dq", "mu_q", "mu_dq", "u", "y_q", "y_dq")
+MAX_EVENTS = 4096  # isolation events kept per run (the count is exact)
+TRAJ = ("q", "dq", "mu_q", "mu_dq", "u", "y_q", "y_dq", "y_v")
+RECORDED = (*TRAJ, "F", "residual")
+
+
+def supported(setup: RunSetup) -> str | None:
+    """None if the fast path runs this set-up, else the reason it does not."""
+    try:
+        pack_robot(setup.robot)
+    except ValueError as exc:
+        return str(exc)
+    return None
 
 
 def _blocks(g: np.random.Generator, rows: int, D: int) -> np.ndarray:
@@ -46,438 +60,217 @@ def _blocks(g: np.random.Generator, rows: int, D: int) -> np.ndarray:
     return np.concatenate([g.standard_normal((BLOCK_ROWS, D)) for _ in range(blocks)])[:rows]
 
 
-def supported(setup: RunSetup) -> str | None:
-    """None if the fast path runs this set-up, else the reason it does not."""
-    try:
-        robot_vector(setup.robot)
-    except ValueError as exc:
-        return str(exc)
-    return None
+def initial_state(setup: RunSetup, model: LoopModel, B: int) -> TrialState:
+    """The batch's state at k = 0 (a :class:`TrialState` of (B, ...) arrays)."""
+    s, n, m = setup.scenario, setup.robot.n, setup.robot.task_dim
+    q0, dq0 = np.asarray(s.robot.q0, dtype=float), np.asarray(s.robot.dq0, dtype=float)
+    x0 = np.concatenate([q0, dq0])
+    mu0 = np.concatenate([q0, np.zeros(n)]) if setup.controller.kind == "aic" else x0
+    held, held_set = freeze_memory(model.faults)
+    ukf_x, ukf_P = np.zeros(2 * n), np.zeros((2 * n, 2 * n))
+    if setup.controller.kind == "ukf":
+        ukf_x, ukf_P = setup.controller.initial_belief(q0, dq0)
+
+    def rows(v: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(v, (B, *np.shape(v))).copy()  # a writable copy per trial
+
+    zn, delay = np.zeros(n), s.simulation.control_delay_steps
+    plant = PlantState(rows(q0), rows(dq0), rows(held), rows(held_set))
+    controller = ControllerState(
+        rows(mu0), rows(zn), rows(zn), rows(zn), rows(setup.precision.values),
+        rows(np.zeros((delay + 1, n))), rows(zn), rows(ukf_x), rows(ukf_P),
+    )  # fmt: skip
+    detector = DetectorState(
+        rows(x0), rows(x0), rows(model.fdi.prec_p), rows(model.fdi.prec_v),
+        rows(np.zeros(2 * n + m, dtype=np.bool_)), new_counters(B),
+    )  # fmt: skip
+    return TrialState(plant, controller, detector)
 
 
-def robot_vector(robot: Robot) -> np.ndarray:
-    """The robot as the kernels read it: ``[0, planar parameters]`` or a packed chain
-    (:mod:`ftaic.fast.chain`); ``ValueError`` for a robot the compiled path cannot run."""
-    if isinstance(robot, Planar2DOF):
-        if robot.task_dim != 2:
-            raise ValueError("the planar arm's camera sees 2 coordinates")
-        p = robot.params
-        values = [p.I1z, p.I2z, p.m1, p.m2, p.L1, p.L2, p.Lg1, p.Lg2, p.g, p.d1, p.d2]
-        return np.array([0.0, *values])
-    from ftaic.robots.pinocchio_robot import PinocchioRobot
-
-    if isinstance(robot, PinocchioRobot):
-        from ftaic.fast.chain import pack_chain
-
-        if robot.task_dim != 3:
-            raise ValueError("the fast path's chains have a 3-D end effector (task_dim = 3)")
-        return pack_chain(robot)
-    raise ValueError("the fast path runs the planar arm and Pinocchio serial chains")
-
-
-def _pack(setup: RunSetup, fdi_mode: str):
-    s = setup.scenario
-    robot, ctrl = setup.robot, setup.controller
-    rp = robot_vector(robot)
-    n, m = robot.n, robot.task_dim
-    cam = ctrl.camera
-    no_table = (np.zeros(2), np.ones(2), np.zeros((2, 2, m, 4)))
-    if isinstance(cam, TabulatedGP):
-        cam_code, exact = 2, cam.exact
-        table = (cam.low, cam.step, cam.nodes)
-    elif isinstance(cam, GPCameraModel):
-        cam_code, exact, table = 0, cam, no_table
-    else:
-        cam_code = 1 if isinstance(cam, DistortedCamera) else -1
-        exact, table = None, no_table
-    if exact is not None:
-        gp = (
-            exact.x_train,
-            exact.alpha,
-            exact._alpha_x,
-            exact.theta,
-            np.array([exact.signal_var]),
-            exact.y_mean,
-            exact.y_scale,
-        ) + table
-    else:
-        gp = (
-            np.zeros((1, n)),
-            np.zeros((1, m)),
-            np.zeros((m, n, 1)),
-            np.zeros(n),
-            np.zeros(1),
-            np.zeros(m),
-            np.zeros(m),
-        ) + table
-    sens = setup.sensors
-    fdi = setup.fdi if fdi_mode != "off" else None
-    ci = np.zeros(22, dtype=np.int64)
-    cf = np.zeros(16)
-    ci[0], ci[1] = setup.n_steps, s.simulation.control_delay_steps
-    ci[2] = INTEGRATORS[s.simulation.integrator]
-    ci[3], ci[4] = int(sens.camera is not None), sens.camera_period
-    c = s.controller
-    ci[7], ci[8] = (0 if c.belief_start == "prediction" else 1), c.belief_steps
-    ci[11] = cam_code
-    ci[21] = m
-    cf[0], cf[1], cf[2], cf[3] = s.simulation.dt, sens.sigma_q, sens.sigma_dq, sens.sigma_v
-    cf[7:10] = s.sensors.camera.distortion
-    zeros_n, zeros_nn = np.zeros(n), np.zeros((n, n))
-    if isinstance(ctrl, UAIC):
-        st = ctrl.settings
-        ci[5], ci[6] = 0, (1 if st.prediction == "dynamics" else 0)
-        ci[9] = 1 if st.pid.i_clamp == "upper" else 0
-        ap = st.action_prior
-        ci[10] = -1 if ap is None else (1 if ap.kind == "gravity" else 0)
-        ci[12] = int(ctrl.free_energy)
-        cf[4], cf[5] = st.kappa_mu, st.kappa_u
-        ctrl_arrays = [
-            st.prec_x,
-            st.prec_u,
-            st.pid.kp,
-            st.pid.kd,
-            st.pid.ki,
-            st.pid.i_max,
-            zeros_n if ap is None else np.asarray(ap.precision, float),
-            zeros_n if ap is None or ap.u is None else np.asarray(ap.u, float),
-            zeros_n,
-            zeros_n,
-        ]
-    else:
-        assert isinstance(ctrl, AIC)
-        sa = ctrl.settings
-        ci[5], ci[10], ci[12] = 1, -1, 1
-        cf[4], cf[6] = sa.kappa_mu, sa.kappa_a
-        ctrl_arrays = [
-            np.ones(2 * n),
-            np.ones(n),
-            zeros_nn,
-            zeros_nn,
-            zeros_nn,
-            zeros_n,
-            zeros_n,
-            zeros_n,
-            sa.prec_mu,
-            sa.prec_mu_p,
-        ]
+def batch_outputs(
+    setup: RunSetup, B: int, keep: set[str], fdi_steps: bool, fdi_mode: str, sweep_size: int
+) -> TrialOutputs:
+    """The batch's result arrays; a quantity not kept gets a step axis of length 1."""
+    K, n, m = setup.n_steps, setup.robot.n, setup.robot.task_dim
     D = 2 * n + m
-    dummy = (
-        np.zeros(1, dtype=np.int64),
-        np.zeros((1, 1)),
-        np.zeros((1, 1, 1)),
-        np.zeros((1, 1, 1)),
-        np.zeros((1, 1)),
-        np.zeros(1, dtype=np.bool_),
+    Kt = K if keep & set(TRAJ) else 1
+    Kd = K if fdi_steps else 1
+    Km = K if fdi_mode == "monitor" else 1
+    E = min(K, MAX_EVENTS) if fdi_mode == "on" else 1
+    traj = {name: np.empty((B, Kt, m if name == "y_v" else n)) for name in TRAJ}
+    trajectory = TrajectoryOutputs(
+        **traj,
+        F=np.empty((B, K if "F" in keep else 1)),
+        residual=np.empty((B, K if "residual" in keep else 1, D)),
     )
-    tests = [dummy, dummy, dummy]
-    test_on = np.zeros(3, dtype=np.bool_)
-    test_static = np.zeros(3, dtype=np.bool_)
-    test_level = np.ones(3)
-    if fdi is not None:
-        fs = fdi.settings
-        ci[13] = MODES[fdi_mode]
-        ci[14] = 1 if fs.method == "static_spe" else 0
-        ci[15] = {"channel": 0, "sensor": 1, "none": 2}[fs.recovery]
-        ci[16] = int(fs.threshold_form == "paper_literal")
-        ci[17], ci[18] = fs.isolation.exclusion_steps, fs.refractory_steps
-        ci[19] = 1 if fdi.est_p.settings.prediction == "dynamics" else 0
-        cf[10], cf[11], cf[12] = fs.alpha, fs.isolation.dominance, fs.kappa_mu
-        cf[13:16] = fs.static_thresholds
-        ctrl_arrays += [
-            fdi.est_p.settings.prec_x,
-            np.concatenate(
-                [np.full(n, fs.prop_encoder), np.full(n, fs.prop_velocity), np.zeros(m)]
-            ),
-            np.concatenate([np.zeros(2 * n), np.full(m, fs.visual_camera)]),
-        ]
-        for t, name in enumerate(TEST_NAMES):
-            test = fdi.tests.get(name)
-            if test is not None:
-                mo = test.moments
-                tests[t] = (
-                    np.asarray(test.channels, dtype=np.int64),
-                    mo.mean,
-                    mo.cov,
-                    test._whiten,
-                    test._sd,
-                    np.isfinite(test._chol[:, 0, 0]),
-                )
-                test_on[t] = True
-                test_static[t] = mo.kind == "static"
-                test_level[t] = test.level
-        if fdi_mode == "monitor":  # the controller's monitored channels
-            tests[0] = (np.asarray(fdi.channels["controller"], dtype=np.int64),) + dummy[1:]
-    else:
-        ctrl_arrays += [np.ones(2 * n), np.zeros(D), np.zeros(D)]
-    faults = sens.faults
-    f_int = np.zeros((len(faults), 4), dtype=np.int64)
-    f_flt = np.zeros((len(faults), 3))
-    f_ch = np.zeros((len(faults), max(n, m)), dtype=np.bool_)
-    for i, f in enumerate(faults):
-        f_int[i] = SENSORS.index(f.sensor), FAULT_KINDS.index(f.kind), f.k_start, f.k_end
-        f_flt[i] = f.value, f.rate, f.sigma
-        f_ch[i, list(f.channels)] = True
-    prec0 = np.concatenate([setup.precision.yq, setup.precision.ydq, setup.precision.yv])
-    return (
-        ci,
-        cf,
-        rp,
-        gp,
-        f_int,
-        f_flt,
-        f_ch,
-        tuple(ctrl_arrays),
-        prec0,
-        tuple(tests),
-        test_on,
-        test_static,
-        test_level,
+    stat = {name: np.full((B, 3, Kd), np.nan) for name in ("d2", "threshold", "normalized")}
+    events = {name: np.zeros((B, E), dtype=np.int64) for name in ("step", "sensor", "channel")}
+    detector = DetectorOutputs(
+        **stat,
+        test_alarm=np.zeros((B, 3, Kd), dtype=np.bool_),
+        alarm=np.zeros((B, Kd), dtype=np.bool_),
+        monitor_c=np.full((B, Km, D), np.nan),
+        monitor_p=np.full((B, Km, 2 * n), np.nan),
+        monitor_v=np.full((B, Km, m), np.nan),
+        event_step=events["step"],
+        event_sensor=events["sensor"],
+        event_channel=events["channel"],
+        summary=empty_summary(B, sweep_size),
     )
+    return TrialOutputs(trajectory, detector)
 
 
-def _pack_ukf(setup: RunSetup, settings: UKFSettings, alpha: float) -> tuple[np.ndarray, ...]:
-    """(Wm, Wc, [λ], diag Q, diag R, χ²_{1−α}(dof) for dof = 0..D) of kernels.run_trial_ukf."""
-    n, m = setup.robot.n, setup.robot.task_dim
-    Wm, Wc = settings.weights(2 * n)
-    thresholds = np.array([nis_threshold(d, alpha) for d in range(2 * n + m + 1)])
-    return (
-        Wm,
-        Wc,
-        np.array([settings.lam(2 * n)]),
-        settings.process_noise_diag(n),
-        settings.measurement_noise_diag(n, m),
-        thresholds,
+def _rows(batch, sl: slice):  # noqa: ANN001, ANN202 - a layout of (B, ...) arrays
+    """The same (nested) layout over the trials of ``sl`` (views)."""
+    return type(batch)(*(_rows(a, sl) if isinstance(a, tuple) else a[sl] for a in batch))
+
+
+def _check_runnable(setup: RunSetup, fdi_mode: str) -> str:
+    """The FDI mode the run takes; a ConfigError or NotCalibratedError if it cannot run."""
+    reason = supported(setup)
+    if reason is not None:
+        raise ConfigError(f"fast path: {reason}; run with --reference")
+    if setup.fdi is None:
+        return "off"
+    if setup.controller.kind == "ukf" and fdi_mode == "monitor":
+        raise ConfigError("the UKF baseline has no monitor mode (its test needs no calibration)")
+    fdi = setup.fdi
+    if fdi_mode in ("test", "on") and getattr(fdi, "needs_calibration", False) and not fdi.tests:
+        raise NotCalibratedError(
+            "the detector has no healthy moments: run `ftaic calibrate` or pass a calibration"
+        )
+    return fdi_mode
+
+
+def _run_chunks(model, state, out, seeds, progress, threads, has_fault_noise) -> None:  # noqa: ANN001
+    """The kernel over chunks of trials (threads share the outputs) and segments of steps."""
+    from ftaic.fast.loop import run_batch_kernel
+
+    K, D = model.config.n_steps, 2 * model.config.n + model.config.m
+    B = len(seeds)
+
+    def chunk(sl: slice) -> None:
+        gens = [np.random.default_rng(child_seed(sd, SENSOR_NOISE_STREAM)) for sd in seeds[sl]]
+        fgens = [np.random.default_rng(child_seed(sd, FAULT_NOISE_STREAM)) for sd in seeds[sl]]
+        st, ou = _rows(state, sl), _rows(out, sl)
+        for k0 in range(0, K, SEGMENT):
+            k1 = min(k0 + SEGMENT, K)
+            z = np.stack([_blocks(g, k1 - k0, D) for g in gens])
+            if has_fault_noise:
+                extra = np.stack([_blocks(g, k1 - k0, D) for g in fgens])
+            else:
+                extra = np.zeros((z.shape[0], 1, D))
+            try:
+                run_batch_kernel(model, st, ou, k0, k1, z, extra)
+            except FloatingPointError as exc:
+                raise NumericalError(str(exc)) from exc
+
+    size = max(1, min(CHUNK, -(-B // threads)))
+    slices = [slice(i, min(i + size, B)) for i in range(0, B, size)]
+    done = 0
+    if threads == 1:
+        results: Any = map(chunk, slices)
+    else:  # the kernel releases the GIL: threads use every core
+        pool = ThreadPoolExecutor(max_workers=threads)
+        results = pool.map(chunk, slices)
+    try:
+        for sl, _ in zip(slices, results, strict=True):
+            done += sl.stop - sl.start
+            if progress is not None:
+                progress(done, B)
+    finally:
+        if threads > 1:
+            pool.shutdown()
+
+
+def _detector_record(setup, out, counters, fdi_mode, fdi_steps, split, sweep) -> DetectorRecord:  # noqa: ANN001
+    """The typed record of the tests, alarms, summary and events (``out`` the batch's
+    DetectorOutputs)."""
+    fdi, B = setup.fdi, out.alarm.shape[0]
+    names = (
+        ["controller"] if setup.controller.kind == "ukf" else (list(fdi.tests) or ["controller"])
     )
+    tests: dict[str, TestRecord] = {}
+    if fdi_steps:
+        for name in names:
+            t = TESTS.index(name)
+            tests[name] = TestRecord(out.d2[:, t].copy(), out.threshold[:, t].copy(),
+                                     out.normalized[:, t].copy(), out.test_alarm[:, t].copy())  # fmt: skip
+    events, count = None, None
+    if fdi_mode == "on":
+        count = counters["events"].astype(np.int64).copy()
+        events = []
+        for b in range(B):
+            kept = min(int(count[b]), out.event_step.shape[1])
+            events.append([(int(out.event_step[b, e]), int(out.event_sensor[b, e]),
+                            int(out.event_channel[b, e])) for e in range(kept)])  # fmt: skip
+    summary = StreamSummary(out.summary, split, sweep, tuple(names))
+    return DetectorRecord(tests, out.alarm if fdi_steps else None, summary, events, count)
 
 
-def _initial_state(
-    setup: RunSetup, packed, B: int, ukf: UKFSettings | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """The kernel's trial state (see kernels.state_views) at k = 0, one row per trial; with
-    ``ukf`` the UKF baseline's belief (kernels.ukf_state_views) from
-    :func:`ftaic.baselines.ukf_loop.initial_belief`."""
-    from ftaic.fast.kernels import SI_HELD, _base_state_size, float_state_size
-
-    ci, f_int, ctrl, prec0 = packed[0], packed[4], packed[7], packed[8]
-    s = setup.scenario
-    n, m = setup.robot.n, setup.robot.task_dim
-    D, delay, nf = 2 * n + m, int(ci[1]), f_int.shape[0]
-    q0 = np.asarray(s.robot.q0, dtype=float)
-    dq0 = np.asarray(s.robot.dq0, dtype=float)
-    mu = np.concatenate([q0, np.zeros(n) if ci[5] == 1 else dq0])  # the AIC starts at rest
-    zeros = np.zeros(n)
-    head = [q0, dq0, mu, zeros, zeros, zeros, zeros, np.concatenate([q0, dq0])]
-    head += [np.concatenate([q0, dq0]), zeros, prec0, ctrl[11], ctrl[12]]
-    row = np.concatenate(head)
-    size = int(float_state_size(n, m, delay, nf))
-    sf = np.zeros((B, size))
-    sf[:, : row.size] = row
-    if ukf is not None:
-        x0, P0 = initial_belief(setup, ukf)
-        o = int(_base_state_size(n, m, delay, nf))
-        sf[:, o : o + 2 * n] = x0
-        sf[:, o + 2 * n : o + 2 * n + 4 * n * n] = P0.ravel()
-    si = np.zeros((B, SI_HELD + max(nf, 1) + D), dtype=np.int64)
-    return sf, si
+def _monitor_record(setup, out) -> MonitorRecord:  # noqa: ANN001
+    n = setup.robot.n
+    nc = len(setup.fdi.channels["controller"])
+    visual = out.monitor_v.copy() if setup.fdi.est_v is not None else None
+    return MonitorRecord(
+        out.monitor_c[:, :, :nc].copy(), out.monitor_p[:, :, : 2 * n].copy(), visual
+    )
 
 
 def run_batch_fast(
     setup: RunSetup,
-    seeds: Sequence[Any],
+    seeds: Sequence[Seed],
     progress: Callable[[int, int], None] | None = None,
     fdi_mode: str = "on",
     record: Sequence[str] | None = None,
     workers: int | None = None,
     fdi_steps: bool = True,
     sweep: Sequence[float] = STREAM_SWEEP,
-    ukf: UKFSettings | None = None,
 ) -> SimulationResult:
-    """The compiled twin of :func:`ftaic.sim.closed_loop.run_batch`; ``workers`` threads
+    """The compiled twin of :func:`ftaic.sim.reference_loop.run_batch`; ``workers`` threads
     (default: the machine's cores) run chunks of trials in parallel.
 
     With ``record=()`` and ``fdi_steps=False`` nothing per step is kept: the detector's
-    summary (``extra["fdi_stream"]``, :class:`ftaic.diagnosis.streaming.StreamSummary`) is
-    streamed and memory stays flat in run length (noise is drawn segment by segment).
-
-    ``ukf``: run the Kalman-filter baseline (twin of
-    :func:`ftaic.baselines.ukf_loop.run_ukf_loop`): the UKF replaces the u-AIC as the
-    controlling estimator, u = the u-AIC's PID f* on its corrected estimate, and its χ² NIS
-    test (α = ``setup.fdi.settings.alpha``) replaces the detector; no calibration is needed.
-    ``fdi_mode``: "on" tests, isolates and recovers, "test" only tests, "off" runs the
-    controller alone ("monitor" has no meaning here). The result: ``mu_q``/``mu_dq`` the
-    corrected estimate, ``F`` NaN, ``residual`` the innovation ν (NaN on unused rows), the
-    per-step NIS under the test name "controller" (``d2_controller`` = NIS,
-    ``threshold_controller`` = χ²_{1−α}(dof), ``norm_controller`` = NIS / threshold,
-    ``alarm_controller``, ``alarm``), the streamed summary's controller and detector rows
-    (ratio = NIS / threshold) and, in "on" mode, ``extra["events"]``;
-    ``result.controller == "ukf"``."""
-    from ftaic.diagnosis.streaming import StreamSummary, empty_summary
-    from ftaic.fast.kernels import CI_CAM_MODEL, CI_PRIOR, run_batch_kernel, run_batch_ukf_kernel
-
+    summary (``result.detector.summary``) is streamed and memory stays flat in run length
+    (noise is drawn segment by segment). A UKF set-up (:meth:`RunSetup.with_ukf`) runs the
+    Kalman-filter baseline: its NIS test is the detector's "controller" test."""
     workers = (os.cpu_count() or 1) if workers is None else workers
-    reason = supported(setup)
-    if reason is not None:
-        raise ConfigError(f"fast path: {reason}; run with --reference")
-    s = setup.scenario
-    if ukf is not None:
-        if not isinstance(setup.controller, UAIC):
-            raise ConfigError("the UKF baseline uses the u-AIC's PID: the set-up needs a u-AIC")
-        if fdi_mode == "monitor":
-            raise ConfigError(
-                "the UKF baseline has no monitor mode (its test needs no calibration)"
-            )
-    if setup.fdi is None:
-        fdi_mode = "off"
-    elif (
-        ukf is None
-        and fdi_mode in ("test", "on")
-        and setup.fdi.needs_calibration
-        and not setup.fdi.tests
-    ):
-        raise NotCalibratedError(
-            "the detector has no healthy moments: run `ftaic calibrate` or pass a calibration"
-        )
-    K, n, m = setup.n_steps, setup.robot.n, setup.robot.task_dim
-    D, B = 2 * n + m, len(seeds)
-    packed = _pack(setup, fdi_mode)
-    (ci, cf, rp, gp, f_int, f_flt, f_ch, ctrl, prec0, tests, test_on, test_static, test_level) = (
-        packed
-    )
-    split = split_step(setup)
-    ci = ci.copy()
-    ci[20] = split
-    umodel: tuple[np.ndarray, ...] = ()
-    if ukf is not None:
-        alpha = setup.fdi.settings.alpha if setup.fdi is not None else 0.05
-        umodel = _pack_ukf(setup, ukf, alpha)
-        ci[CI_PRIOR] = -1  # u = f*: no action prior, κ_u = ∞
-        cf = cf.copy()
-        cf[5] = np.inf
-        if ci[CI_CAM_MODEL] < 0 and setup.controller.camera is not None:
-            raise ConfigError("fast path: the UKF baseline needs a GP or exact camera model")
-    sweep_arr = np.asarray(sweep, dtype=float)
-    model: tuple[Any, ...] = (ci, cf, rp, gp, setup.goals, setup.blocked, f_int, f_flt, f_ch)
-    model += (ctrl, tests, test_on, test_static, test_level, sweep_arr)
+    fdi_mode = _check_runnable(setup, fdi_mode)
+    K, n, B = setup.n_steps, setup.robot.n, len(seeds)
+    split, sweep_arr = split_step(setup), np.asarray(sweep, dtype=float)
+    model = pack_model(setup, fdi_mode, split, sweep_arr)
+    keep = set(RECORDED if record is None else record)
+    out = batch_outputs(setup, B, keep, fdi_steps, fdi_mode, sweep_arr.size)
+    state = initial_state(setup, model, B)
+    has_fault_noise = any(f.kind == "noise" for f in setup.sensors.faults)
     start = time.perf_counter()
-    keep = set(
-        ("q", "dq", "mu_q", "mu_dq", "u", "F", "residual", "y_q", "y_dq", "y_v")
-        if record is None
-        else record
-    )
-    keep_traj = bool(keep & {"q", "dq", "mu_q", "mu_dq", "u", "y_q", "y_dq", "y_v"})
-    Kt = K if keep_traj else 1
-    Kd = K if fdi_steps else 1
-    out_traj = np.empty((B, 8, Kt, max(n, m)))
-    out_F = np.empty((B, K if "F" in keep else 1))
-    out_res = np.empty((B, K if "residual" in keep else 1, D))
-    out_fdi = np.full((B, 3, 4, Kd), np.nan)
-    out_alarm = np.zeros((B, Kd), dtype=np.bool_)
-    out_mon = np.full((B, 3, K if fdi_mode == "monitor" else 1, D), np.nan)
-    events = np.zeros((B, min(K, MAX_EVENTS) if fdi_mode == "on" else 1, 3), dtype=np.int64)
-    summ = empty_summary(B, sweep_arr.size)
-    sf, si = _initial_state(setup, packed, B, ukf)
-    has_extra = any(f.kind == "noise" for f in setup.sensors.faults)
-    threads = max(1, min(workers, B))
-
-    def chunk(sl: slice) -> None:
-        gens = [np.random.default_rng(child_seed(sd, SENSOR_NOISE_STREAM)) for sd in seeds[sl]]
-        fgens = [np.random.default_rng(child_seed(sd, FAULT_NOISE_STREAM)) for sd in seeds[sl]]
-        out = tuple(a[sl] for a in (out_traj, out_F, out_res, out_fdi, out_alarm, out_mon))
-        out = out + (events[sl],)
-        for k0 in range(0, K, SEGMENT):
-            k1 = min(k0 + SEGMENT, K)
-            z = np.stack([_blocks(g, k1 - k0, D) for g in gens])
-            if has_extra:
-                extra = np.stack([_blocks(g, k1 - k0, D) for g in fgens])
-            else:
-                extra = np.zeros((z.shape[0], 1, D))
-            if ukf is None:
-                run_batch_kernel(model, k0, k1, sf[sl], si[sl], z, extra, out, summ[sl])
-            else:
-                try:
-                    run_batch_ukf_kernel(
-                        model, umodel, k0, k1, sf[sl], si[sl], z, extra, out, summ[sl]
-                    )
-                except FloatingPointError as exc:
-                    raise NumericalError(str(exc)) from exc
-
-    # chunks of at most CHUNK trials bound the noise of one segment (CHUNK × SEGMENT × D)
-    size = max(1, min(CHUNK, -(-B // threads)))
-    slices = [slice(i, min(i + size, B)) for i in range(0, B, size)]
-    done = 0
-    if threads == 1:
-        for sl in slices:
-            chunk(sl)
-            done += sl.stop - sl.start
-            if progress is not None:
-                progress(done, B)
-    else:  # the kernel releases the GIL: threads use every core, sharing the outputs
-        with ThreadPoolExecutor(max_workers=threads) as pool:
-            for sl, _ in zip(slices, pool.map(chunk, slices), strict=True):
-                done += sl.stop - sl.start
-                if progress is not None:
-                    progress(done, B)
+    _run_chunks(model, state, out, seeds, progress, max(1, min(workers, B)), has_fault_noise)
     wall = time.perf_counter() - start
-    from ftaic.fast.kernels import SI_EVENTS
-
-    n_events = si[:, SI_EVENTS]
-    arrays: dict[str, np.ndarray] = {}
     empty = np.empty((B, 0, n))
-    for i, name in enumerate(TRAJ):
-        arrays[name] = out_traj[:, i, :, :n].copy() if name in keep else empty
-    arrays["y_v"] = out_traj[:, 7, :, :m].copy() if "y_v" in keep else empty
-    arrays["F"] = out_F if "F" in keep else empty
-    arrays["residual"] = out_res if "residual" in keep else empty
-    extra_out: dict[str, Any] = {}
-    fdi = setup.fdi if fdi_mode != "off" else None
-    if fdi is not None:
-        if fdi_mode == "monitor":
-            extra_out["residual_p"] = out_mon[:, 1, :, : 2 * n].copy()
-            if fdi.est_v is not None:
-                extra_out["residual_v"] = out_mon[:, 2, :, :m].copy()
-            nc = len(fdi.channels["controller"])
-            extra_out["residual_c"] = out_mon[:, 0, :, :nc].copy()
-        else:
-            names = ["controller"] if ukf is not None else (list(fdi.tests) or ["controller"])
-            if fdi_steps:
-                for name in names:
-                    t = TEST_NAMES.index(name)
-                    extra_out[f"d2_{name}"] = out_fdi[:, t, 0].copy()
-                    extra_out[f"threshold_{name}"] = out_fdi[:, t, 1].copy()
-                    extra_out[f"norm_{name}"] = out_fdi[:, t, 2].copy()
-                    extra_out[f"alarm_{name}"] = out_fdi[:, t, 3] == 1.0
-                extra_out["alarm"] = out_alarm
-            extra_out["fdi_stream"] = StreamSummary(summ, split, sweep_arr, tuple(names))
-            if fdi_mode == "on":
-                # the first MAX_EVENTS events are kept (the static ε_sᵀε_s test, which has
-                # no refractory period, can isolate at every step); the count is exact
-                ev = np.array([None] * B, dtype=object)
-                for b in range(B):
-                    kept = events[b, : min(int(n_events[b]), events.shape[1])]
-                    ev[b] = [tuple(int(x) for x in row) for row in kept]
-                extra_out["events"] = ev
-                extra_out["event_count"] = n_events.astype(np.int64).copy()
-    from ftaic.sim.closed_loop import _seed_id
-
+    traj = out.trajectory
+    arrays = {name: (getattr(traj, name).copy() if name in keep else empty) for name in RECORDED}
+    detector = monitor = None
+    if fdi_mode == "monitor":
+        monitor = _monitor_record(setup, out.detector)
+    elif fdi_mode != "off":
+        detector = _detector_record(setup, out.detector, state.detector.counters, fdi_mode,
+                                    fdi_steps, split, sweep_arr)  # fmt: skip
     goal = np.broadcast_to(setup.goals, (B, K, n))
     return SimulationResult(
-        t=np.arange(K, dtype=float) * s.simulation.dt,
+        t=np.arange(K, dtype=float) * setup.scenario.simulation.dt,
         # without trajectories nothing per step and trial is kept: one shared, read-only view
-        goal=goal if not keep_traj else goal.copy(),
-        seeds=tuple(_seed_id(x) for x in seeds),
-        scenario_name=s.name,
-        controller="ukf" if ukf is not None else setup.controller.kind,
+        goal=goal if not keep & set(TRAJ) else goal.copy(),
+        seeds=tuple(seed_id(x) for x in seeds),
+        scenario_name=setup.scenario.name,
+        controller=setup.controller.kind,
         wall_time_s=wall,
-        extra=extra_out,
+        detector=detector,
+        monitor=monitor,
         **arrays,
     )
 
 
-def warm_up(setup: RunSetup, ukf: UKFSettings | None = None) -> None:
-    """Compile the kernels (or load them from numba's cache) on a two-step run (with ``ukf``:
-    the UKF baseline's)."""
-    from dataclasses import replace
-
+def warm_up(setup: RunSetup) -> None:
+    """Compile the kernels (or load them from numba's cache) on a two-step run."""
     short = replace(setup, n_steps=2, goals=setup.goals[:2], blocked=setup.blocked[:2])
-    run_batch_fast(short, [0], fdi_mode="off", workers=1, ukf=ukf)
+    run_batch_fast(short, [0], fdi_mode="off", workers=1)

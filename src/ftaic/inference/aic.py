@@ -1,11 +1,12 @@
-r"""The standard active inference controller, AIC (Pezzato et al. 2020; paper §II-A, SPEC §6).
+r"""The standard active inference controller, AIC (Pezzato et al. 2020; paper §II-A,
+docs/conventions.md#standard-aic).
 
 Generalised motions μ̃ = [μ, μ′, μ″], τ = 1. One step:
 
 - prediction errors at the belief before the update (these are also the residual);
-- belief, Eq. (7): :math:`\tilde\mu \leftarrow \tilde\mu + \Delta t\,(D\tilde\mu - \kappa_\mu\,\partial F/\partial\tilde\mu)`;
-- action, Eq. (8): :math:`u \leftarrow u - \Delta t\,\kappa_a\,(P_{y_{\dot q}}\varepsilon_{y_{\dot q}} + P_{y_q}\varepsilon_{y_q} + J_v^\top P_{y_v}\varepsilon_{y_v})`,
-  with the same prediction errors as the belief update (as the authors' Matlab).
+- the belief law (:func:`aic_belief_update`), from the free energy's gradient;
+- the action law (:func:`aic_action_update`), with the same prediction errors as the belief
+  update (as the authors' Matlab).
 """
 
 from __future__ import annotations
@@ -62,6 +63,33 @@ class AICState:
         return np.concatenate([self.mu, self.mu_p], axis=-1)
 
 
+def aic_belief_update(
+    mu: Array,
+    mu_p: Array,
+    mu_pp: Array,
+    d_mu: Array,
+    d_mu_p: Array,
+    d_mu_pp: Array,
+    dt: float,
+    kappa_mu: float,
+) -> tuple[Array, Array, Array]:
+    r"""The AIC's belief law, Eq. (7), one Euler step of
+    :math:`\dot{	ilde\mu} = D	ilde\mu - \kappa_\mu\,\partial F/\partial	ilde\mu` (D the shift):
+    μ ← μ + Δt (μ′ − κ_μ ∂F/∂μ), μ′ ← μ′ + Δt (μ″ − κ_μ ∂F/∂μ′), μ″ ← μ″ − Δt κ_μ ∂F/∂μ″,
+    with the gradients of :func:`~ftaic.inference.free_energy.grad_free_energy_aic`."""
+    return (
+        mu + dt * (mu_p - kappa_mu * d_mu),
+        mu_p + dt * (mu_pp - kappa_mu * d_mu_p),
+        mu_pp - dt * kappa_mu * d_mu_pp,
+    )
+
+
+def aic_action_update(u: Array, du: Array, dt: float, kappa_a: float) -> Array:
+    r"""The AIC's action law, Eq. (8): :math:`u \leftarrow u - \Delta t\,\kappa_a\,\partial F/\partial u`,
+    ∂F/∂u by the chain rule (:func:`~ftaic.inference.free_energy.action_gradient_aic`)."""
+    return u - dt * kappa_a * du
+
+
 class AIC:
     """Standard AIC: ``state, u, diag = aic.step(state, reading, goal)``; arrays batched."""
 
@@ -107,12 +135,12 @@ class AIC:
         d_mu, d_mu_p, d_mu_pp = grad_free_energy_aic(
             *errors, jac_v, eps_mu, eps_mu_p, prec.yq, prec.ydq, prec.yv, s.prec_mu, s.prec_mu_p
         )
-        mu = state.mu + s.dt * (state.mu_p - s.kappa_mu * d_mu)
-        mu_p = state.mu_p + s.dt * (state.mu_pp - s.kappa_mu * d_mu_p)
-        mu_pp = state.mu_pp - s.dt * s.kappa_mu * d_mu_pp
+        mu, mu_p, mu_pp = aic_belief_update(
+            state.mu, state.mu_p, state.mu_pp, d_mu, d_mu_p, d_mu_pp, s.dt, s.kappa_mu
+        )
         du = action_gradient_aic(*errors, jac_v if use_camera else None, prec.yq, prec.ydq, prec.yv)
-        u = state.u - s.dt * s.kappa_a * du
-        # F at the updated belief (Eq. 6)
+        u = aic_action_update(state.u, du, s.dt, s.kappa_a)
+        # F at the updated belief (free_energy_aic)
         g_new = self.camera.mean(mu) if self.camera is not None else np.zeros_like(g_v)
         errors_new, present_new = sensory_errors(reading, mu, mu_p, g_new, use_camera)
         eps_mu, eps_mu_p = model_prediction_errors_aic(mu, mu_p, mu_pp, goal)
@@ -131,6 +159,11 @@ class AIC:
         eps_prior = np.concatenate([eps_mu, eps_mu_p], axis=-1)
         diag = StepDiagnostics(residual, *errors_new, eps_prior, np.zeros_like(u), terms)
         return new_state, u, diag
+
+    def recover(self, state: AICState, sensor: Array, channel: Array, recovery: str) -> AICState:
+        """Recovery of each trial's isolation (sensor code −1: none): its precision zeroed
+        (:meth:`~ftaic.inference.precision.SensoryPrecision.recovered`)."""
+        return replace(state, precision=state.precision.recovered(sensor, channel, recovery))
 
     def stability_number(self, jac_gram_max: float, precision: SensoryPrecision) -> float:
         """dt κ_μ λ_max(H), H the Hessian of F in μ̃ (per joint, camera bound added)."""

@@ -28,7 +28,7 @@ class StepDiagnostics:
     """Everything one controller step computed.
 
     ``residual`` is the stacked innovation [ε_yq, ε_yq̇, ε_yv] at the point the step starts
-    from, before the belief update (the fault-detection residual, SPEC §8), NaN where a
+    from, before the belief update (the fault-detection residual, docs/conventions.md#fault-detection), NaN where a
     channel was missing. The ``eps_*`` errors and the free-energy ``terms`` are evaluated at
     the updated belief: F is the value the step descended to. ``eps_prior`` is ε_x for the
     u-AIC and [ε_μ, ε_μ′] for the AIC.

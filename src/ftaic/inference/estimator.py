@@ -1,8 +1,11 @@
-r"""The u-AIC's state estimation, Eq. (12) and (15), as a component of its own.
+r"""The u-AIC's state estimation (its prediction and its belief law) as a component of its
+own.
 
-The controlling u-AIC and the isolation estimators F_p (Eq. 25) and F_v (Eq. 26) all run
-this same belief update; they differ only in their precisions (a sensor an estimator does
-not use has precision 0 there).
+The controlling u-AIC and the isolation estimators F_p and F_v
+(:func:`~ftaic.inference.free_energy.free_energy_proprioceptive`,
+:func:`~ftaic.inference.free_energy.free_energy_visual`) all run this same belief update;
+they differ only in their precisions (a sensor an estimator does not use has precision 0
+there).
 
 .. math:: \hat x_k = A\,\mu_{x,k-1}, \qquad
           \mu_x \leftarrow \mu_x - \Delta t\,\kappa_\mu\,\frac{\partial F}{\partial \mu_x}
@@ -51,7 +54,7 @@ class Innovation:
 
     ``x_hat`` the prediction x̂_k, ``start`` the belief the descent starts from, ``g_v`` and
     ``jac_v`` the camera model there, ``errors``/``present`` the sensory prediction errors
-    and their masks, ``residual`` the stacked innovation (NaN where missing), SPEC §8.
+    and their masks, ``residual`` the stacked innovation (NaN where missing), docs/conventions.md#fault-detection.
     """
 
     x_hat: Array
@@ -77,7 +80,9 @@ class BeliefEstimator:
         self._integrate = get_integrator(settings.integrator)
 
     def predict(self, mu_x: Array, u_applied: Array | None) -> Array:
-        """x̂_k from μ_{x,k−1}: Eq. (12), or one model step with the torque applied."""
+        """x̂_k from μ_{x,k−1}: the constant-velocity prediction
+        (:func:`~ftaic.inference.free_energy.predict_state_constant_velocity`), or one model
+        step with the torque applied."""
         s = self.settings
         if s.prediction == "dynamics":
             assert self.robot is not None and u_applied is not None
@@ -103,7 +108,9 @@ class BeliefEstimator:
         )
 
     def update(self, innov: Innovation, reading: Reading, precision: SensoryPrecision) -> Array:
-        """``belief_steps`` gradient steps of Eq. (15) from ``innov.start``."""
+        r"""The belief law, Eq. (15): ``belief_steps`` gradient steps
+        :math:`\mu_x \leftarrow \mu_x - \Delta t\,\kappa_\mu\,\partial F/\partial\mu_x` from
+        ``innov.start`` (the gradient :func:`~ftaic.inference.free_energy.grad_free_energy_uaic_mu_x`)."""
         s = self.settings
         mu = innov.start
         errors, jac_v = innov.errors, innov.jac_v

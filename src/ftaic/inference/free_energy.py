@@ -105,6 +105,33 @@ def free_energy_uaic(
     )
 
 
+def free_energy_proprioceptive(
+    eps_yq: Array, eps_ydq: Array, eps_x: Array, prec_yq: Array, prec_ydq: Array, prec_x: Array
+) -> Array:
+    r"""The isolation estimator F_p's free energy, Eq. (25), constant dropped:
+
+    .. math:: F_p = \tfrac12\big(\varepsilon_{y_q}^\top P_{y_q}\varepsilon_{y_q}
+        + \varepsilon_{y_{\dot q}}^\top P_{y_{\dot q}}\varepsilon_{y_{\dot q}}
+        + \varepsilon_x^\top P_x\varepsilon_x - \ln|P_{y_q}P_{y_{\dot q}}P_x|\big)
+
+    F_p's belief descends it with the u-AIC's belief law (the camera's precision 0)."""
+    quad = quadratic_term(eps_yq, prec_yq) + quadratic_term(eps_ydq, prec_ydq)
+    logs = log_det_term(prec_yq) + log_det_term(prec_ydq) + log_det_term(prec_x)
+    return quad + quadratic_term(eps_x, prec_x) + logs
+
+
+def free_energy_visual(eps_yv: Array, eps_x: Array, prec_yv: Array, prec_x: Array) -> Array:
+    r"""The isolation estimator F_v's free energy, Eq. (26), constant dropped:
+
+    .. math:: F_v = \tfrac12\big(\varepsilon_{y_v}^\top P_{y_v}\varepsilon_{y_v}
+        + \varepsilon_x^\top P_x\varepsilon_x - \ln|P_{y_v}P_x|\big)
+
+    F_v's belief descends it with the u-AIC's belief law (the encoders' and velocity
+    sensors' precisions 0)."""
+    quad = quadratic_term(eps_yv, prec_yv) + quadratic_term(eps_x, prec_x)
+    return quad + log_det_term(prec_yv) + log_det_term(prec_x)
+
+
 def grad_free_energy_uaic_mu_x(
     eps_yq: Array,
     eps_ydq: Array,
@@ -119,7 +146,8 @@ def grad_free_energy_uaic_mu_x(
     dfstar_dmu_x: Array | None = None,
     prec_u: Array | None = None,
 ) -> Array:
-    r""":math:`\partial F/\partial \mu_x` of Eq. (11), the belief gradient of Eq. (15):
+    r""":math:`\partial F/\partial \mu_x` of the u-AIC's free energy (:func:`free_energy_uaic`),
+    the belief gradient its belief law descends:
 
     .. math::
         \frac{\partial F}{\partial \mu_q} = -P_{y_q}\varepsilon_{y_q}
@@ -143,14 +171,15 @@ def grad_free_energy_uaic_mu_x(
 
 
 def grad_free_energy_uaic_mu_u(eps_u: Array, prec_u: Array) -> Array:
-    r""":math:`\partial F/\partial\mu_u = P_u(\mu_u - f^*(\mu_x, \mu_d))`, Eq. (16)."""
+    r""":math:`\partial F/\partial\mu_u = P_u(\mu_u - f^*(\mu_x, \mu_d))`, the action's gradient
+    (applied in :meth:`ftaic.inference.uaic.UAIC.action`)."""
     return prec_u * eps_u
 
 
 def model_prediction_errors_aic(
     mu: Array, mu_p: Array, mu_pp: Array, mu_d: Array
 ) -> tuple[Array, Array]:
-    r"""Model prediction errors of the standard AIC with τ = 1 (paper §II-A):
+    r"""Model prediction errors of the standard AIC with f(μ) = (μ_d − μ)/τ, τ = 1, Eq. (5):
     :math:`\varepsilon_\mu = \mu' + \mu - \mu_d`, :math:`\varepsilon_{\mu'} = \mu'' + \mu'`."""
     return mu_p + mu - mu_d, mu_pp + mu_p
 
@@ -203,7 +232,8 @@ def grad_free_energy_aic(
     prec_mu: Array,
     prec_mu_p: Array,
 ) -> tuple[Array, Array, Array]:
-    r"""Gradient of Eq. (6) in the generalised motions μ̃ = [μ, μ′, μ″]:
+    r"""Gradient of the AIC's free energy (:func:`free_energy_aic`) in the generalised motions
+    μ̃ = [μ, μ′, μ″]:
 
     .. math::
         \frac{\partial F}{\partial\mu} = -P_{y_q}\varepsilon_{y_q} - J_v^\top P_{y_v}\varepsilon_{y_v}
@@ -228,8 +258,9 @@ def action_gradient_aic(
     prec_ydq: Array,
     prec_yv: Array,
 ) -> Array:
-    r""":math:`\partial F/\partial u = (\partial F/\partial y)(\partial y/\partial u)`, Eq. (8), with
-    ∂y_q/∂u ≈ ∂y_q̇/∂u ≈ I and ∂y_v/∂u ≈ J_v (SPEC §6):
+    r""":math:`\partial F/\partial u = (\partial F/\partial y)(\partial y/\partial u)`, the chain rule
+    of the AIC's action law (:func:`ftaic.inference.aic.aic_action_update`), with
+    ∂y_q/∂u ≈ ∂y_q̇/∂u ≈ I and ∂y_v/∂u ≈ J_v (docs/conventions.md#standard-aic):
 
     .. math:: \frac{\partial F}{\partial u} \approx P_{y_{\dot q}}\varepsilon_{y_{\dot q}}
         + P_{y_q}\varepsilon_{y_q} + J_v^\top P_{y_v}\varepsilon_{y_v}

@@ -1,4 +1,5 @@
-r"""The goal-steering function f*(μ_x, μ_d) of the u-AIC: a PID on the beliefs (SPEC §5).
+r"""The goal-steering function f*(μ_x, μ_d) of the u-AIC: a PID on the beliefs
+(docs/conventions.md#u-aic).
 
 .. math:: f^*(\mu_x, \mu_d) = K_p(\mu_d - \mu_q) + K_d(\dot q_d - \mu_{\dot q}) + K_i\,\iota,
           \qquad \iota \leftarrow \mathrm{clip}(\iota + \Delta t\,(\mu_d - \mu_q), -\iota_{max}, \iota_{max})

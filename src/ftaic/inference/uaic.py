@@ -1,15 +1,15 @@
-r"""The unbiased active inference controller, u-AIC (paper §III, SPEC §5).
+r"""The unbiased active inference controller, u-AIC (paper §III, docs/conventions.md#u-aic).
 
-One step, in the order of SPEC §13:
+One step, in the loop's order (docs/conventions.md#one-step-of-the-closed-loop):
 
-1. predict the state, :math:`\hat x_k = A\,\mu_{x,k-1}` (Eq. 12, ``"constant_velocity"``) or
-   with the robot model and the torque applied over the last step (``"dynamics"``);
+1. predict the state x̂_k from μ_{x,k−1} (:meth:`BeliefEstimator.predict`: the constant-velocity
+   prediction, ``"constant_velocity"``, or the robot model with the torque applied over the
+   last step, ``"dynamics"``);
 2. start the belief at the prediction (``belief_start = "prediction"``, default: then the
-   step's sensory prediction errors are the filter's innovation, the residual of Eq. 18) or at
-   the previous belief (``"previous"``, as in the authors' C++);
-3. descend F, Eq. (15): :math:`\mu_x \leftarrow \mu_x - \Delta t\,\kappa_\mu\,\partial F/\partial\mu_x`,
-   ``belief_steps`` times;
-4. act, Eq. (15)–(16): :math:`\mu_u \leftarrow \mu_u - \Delta t\,\kappa_u P_u(\mu_u - f^*)`,
+   step's sensory prediction errors are the filter's innovation, the detector's residual) or
+   at the previous belief (``"previous"``, as in the authors' C++);
+3. descend F in μ_x, ``belief_steps`` times (:meth:`BeliefEstimator.update`, the belief law);
+4. act (:meth:`UAIC.action`): :math:`\mu_u \leftarrow \mu_u - \Delta t\,\kappa_u P_u(\mu_u - f^*)`,
    or :math:`\mu_u = f^*(\mu_x, \mu_d)` for ``kappa_u = inf`` (the authors' choice), with f*
    the PID of :mod:`ftaic.inference.pid` evaluated on the updated belief.
 
@@ -30,7 +30,7 @@ import numpy as np
 
 from ftaic.inference.base import CameraModel, StepDiagnostics, sensory_errors
 from ftaic.inference.estimator import BeliefEstimator, EstimatorSettings, Innovation
-from ftaic.inference.free_energy import free_energy_uaic
+from ftaic.inference.free_energy import free_energy_uaic, grad_free_energy_uaic_mu_u
 from ftaic.inference.pid import PIDGains, integral_update, pid_action
 from ftaic.inference.precision import SensoryPrecision
 from ftaic.robots.base import Array, Robot
@@ -132,7 +132,7 @@ class UAIC:
         return state.u_hist[..., self.settings.control_delay_steps, :]
 
     def predict(self, state: UAICState) -> Array:
-        """x̂_k from μ_{x,k−1}: Eq. (12), or one model step with the applied torque."""
+        """x̂_k from μ_{x,k−1} (:meth:`BeliefEstimator.predict`)."""
         return self.estimator.predict(state.mu_x, self.applied_torque(state))
 
     def prepare(self, state: UAICState, reading: Reading) -> Innovation:
@@ -140,14 +140,18 @@ class UAIC:
         return self.estimator.innovation(state.mu_x, reading, self.applied_torque(state))
 
     def goal_steering(self, mu_x: Array, iota: Array, goal: Array) -> tuple[Array, Array]:
-        """ι update and f*(μ_x, μ_d) (the PID on the beliefs), Eq. (16)'s mean."""
+        """ι update and f*(μ_x, μ_d), the PID on the beliefs: the mean of p(u | x)."""
         s = self.settings
         error = goal - mu_x[..., : s.n]
         iota = integral_update(iota, error, s.dt, s.pid)
         return pid_action(error, -mu_x[..., s.n :], iota, s.pid), iota
 
     def action(self, state: UAICState, f_star: Array, goal: Array) -> Array:
-        """μ_u from Eq. (15)–(16), with the optional action prior p(u)."""
+        r"""The action from :math:`\partial F/\partial\mu_u = P_u(\mu_u - f^*)`, Eq. (16), with the
+        optional feed-forward prior p(u) = N(u_ff, P_ff⁻¹) of Eq. (17): for κ_u = ∞ the optimum
+        :math:`(P_u f^* + P_{ff} u_{ff})/(P_u + P_{ff})` (f* without a prior), else one descent
+        step :math:`\mu_u - \Delta t\,\kappa_u\,\partial F/\partial\mu_u`; u_ff = G(μ_d) for
+        the gravity prior."""
         s = self.settings
         prior = s.action_prior
         u_ff: Array = np.zeros(s.n)
@@ -161,7 +165,7 @@ class UAIC:
             if prior is None:
                 return f_star
             return (s.prec_u * f_star + prior.precision * u_ff) / (s.prec_u + prior.precision)
-        grad = s.prec_u * (state.mu_u - f_star)
+        grad = grad_free_energy_uaic_mu_u(state.mu_u - f_star, s.prec_u)
         if prior is not None:
             grad = grad + prior.precision * (state.mu_u - u_ff)
         return state.mu_u - s.dt * s.kappa_u * grad
@@ -180,7 +184,7 @@ class UAIC:
         f_star, iota = self.goal_steering(mu, state.iota, goal)
         mu_u = self.action(state, f_star, goal)
         eps_x, eps_u = mu - innov.x_hat, mu_u - f_star
-        if self.free_energy:  # F at the updated belief, term by term (Eq. 11)
+        if self.free_energy:  # F at the updated belief, term by term (free_energy_uaic)
             g_v = (
                 self.camera.mean(mu[..., :n])
                 if self.camera is not None
@@ -198,6 +202,11 @@ class UAIC:
         new_state = replace(state, mu_x=mu, mu_u=mu_u, iota=iota, u_hist=u_hist)
         diag = StepDiagnostics(innov.residual, *errors, eps_x, eps_u, terms)
         return new_state, mu_u, diag
+
+    def recover(self, state: UAICState, sensor: Array, channel: Array, recovery: str) -> UAICState:
+        """Recovery of each trial's isolation (sensor code −1: none): its precision zeroed
+        (:meth:`~ftaic.inference.precision.SensoryPrecision.recovered`)."""
+        return replace(state, precision=state.precision.recovered(sensor, channel, recovery))
 
     def stability_number(self, jac_gram_max: float, precision: SensoryPrecision) -> float:
         """dt κ_μ λ_max(H), H the Hessian of F in μ_x (an upper bound); < 2 is stable."""

@@ -17,7 +17,8 @@ from ftaic.diagnosis.fdi import Calibration
 from ftaic.metrics import STEADY_WINDOW_S, belief_rmse
 from ftaic.scenario import Scenario
 from ftaic.sim.build import build_run
-from ftaic.sim.closed_loop import run
+from ftaic.sim.dispatch import run
+from ftaic.vocabulary import TESTS
 
 THIN = 5  # keep every 5th step of example traces (5 ms)
 
@@ -65,10 +66,10 @@ def fault_case(
     # for the figure, the tests without isolation ("test" mode): after an isolation the
     # channel leaves every test, which would hide how far past the threshold it went
     rt = run(setup, seeds, fdi_mode="test", record=(), reference=reference, workers=1)
-    for test in ("controller", "proprioceptive", "visual"):
-        key = f"norm_{test}"
-        if key in rt.extra:
-            out[f"norm_{test}"] = rt.extra[key][:, k0:k1]
+    tested = rt.detector.tests  # type: ignore[union-attr]
+    for test in TESTS:
+        if test in tested:
+            out[f"norm_{test}"] = tested[test].normalized[:, k0:k1]
     ex = r.trial(0)
     out["example"] = {
         "t": ex.t[::THIN],
@@ -96,11 +97,8 @@ def healthy_false_alarms(
     setup = build_run(s, free_energy=False).with_calibration(calibration)
     r = run(setup, seeds, fdi_mode="test", record=(), reference=reference, workers=1)
     a0 = s.fdi.alpha
-    stats = {
-        t: r.extra[f"norm_{t}"] / a0
-        for t in ("controller", "proprioceptive", "visual")
-        if f"norm_{t}" in r.extra
-    }
+    tests = r.detector.tests  # type: ignore[union-attr]
+    stats = {t: tests[t].normalized / a0 for t in TESTS if t in tests}
     union = np.nanmax(np.stack(list(stats.values())), axis=0)
     out: dict[str, Any] = {"seeds": len(seeds), "steps_per_run": int(union.shape[1]), "rows": []}
     for alpha in alphas:

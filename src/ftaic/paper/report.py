@@ -111,6 +111,17 @@ def _literal_form_detections(case: dict[str, Any]) -> int:
 
 
 def write_report(results: dict[str, Any], table: list[dict[str, Any]], out: Path) -> None:
+    """report.md: each claim of the paper beside our measurement, section by section."""
+    L = _fault_sections(results)
+    L += _table_section(results, table)
+    L += _false_alarm_section(results["healthy"])
+    L += _goal_change_section(results)
+    L += _unobservable_section(results["unobservable_freeze"])
+    (out / "report.md").write_text("\n".join(L) + "\n")
+
+
+def _fault_sections(results: dict[str, Any]) -> list[str]:
+    """The title, the detector, the encoder-freeze and camera-bias claims, Table I's head."""
     enc, cam = _delays(results["encoder_recovery"]), _delays(results["camera_recovery"])
     alpha = results["encoder_recovery"]["alpha"]
     level = results["encoder_recovery"]["level"]
@@ -150,6 +161,12 @@ def write_report(results: dict[str, Any], table: list[dict[str, Any]], out: Path
         "| fault | recovery | metric | joint | ours | paper | ours/paper |",
         "|---|---|---|---|---|---|---|",
     ]
+    return L
+
+
+def _table_section(results: dict[str, Any], table: list[dict[str, Any]]) -> list[str]:
+    """Table I's rows, the ratios without/with recovery, the paper's literal recovery."""
+    L: list[str] = []
     for r in table:
         L.append(
             f"| {r['fault']} | {r['recovery']} | {r['metric']} | {r['joint']} | "
@@ -180,7 +197,12 @@ def write_report(results: dict[str, Any], table: list[dict[str, Any]], out: Path
             f"{r_[1]:.2g} rad (medians): with both encoder channels dropped the stretched arm is "
             "poorly observable from the camera alone.",
         ]
-    h = results["healthy"]
+    return L
+
+
+def _false_alarm_section(h: dict[str, Any]) -> list[str]:
+    """False alarms on healthy runs at each α, and whether the Chebyshev guarantee holds."""
+    L: list[str] = []
     L += [
         "",
         f"## False alarms on healthy runs ({h['seeds']} seeds, {h['steps_per_run']} steps each, "
@@ -203,6 +225,12 @@ def write_report(results: dict[str, Any], table: list[dict[str, Any]], out: Path
         f"- Chebyshev guarantee (per-step rate ≤ α for each test and their union): "
         f"{'holds' if ok else 'VIOLATED'} at every α above.",
     ]
+    return L
+
+
+def _goal_change_section(results: dict[str, Any]) -> list[str]:
+    """SPE peaks under goal changes, and the static threshold of the earlier work."""
+    L: list[str] = []
     g = {k: results[k] for k in ("goal_aic", "goal_uaic", "goal_uaic_dynamics")}
     L += [
         "",
@@ -229,7 +257,12 @@ def write_report(results: dict[str, Any], table: list[dict[str, Any]], out: Path
         "change (the PID torque step accelerates the arm). The dynamics prediction removes most "
         "of it (compare the two u-AIC rows above).",
     ]
-    uf = results["unobservable_freeze"]
+    return L
+
+
+def _unobservable_section(uf: dict[str, Any]) -> list[str]:
+    """The freeze injected with the arm at rest: reported as not observable, not missed."""
+    L: list[str] = []
     counts = {st_: uf["statuses"].count(st_) for st_ in sorted(set(uf["statuses"]))}
     late = [
         t
@@ -253,4 +286,4 @@ def write_report(results: dict[str, Any], table: list[dict[str, Any]], out: Path
             "arm, to reconcile it with the camera, and the arm drifts past 3σ from the frozen "
             "value. That slow drift stays below the detector's threshold: counted as missed."
         )
-    (out / "report.md").write_text("\n".join(L) + "\n")
+    return L

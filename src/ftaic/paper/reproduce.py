@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ftaic.diagnosis.calibration import calibration_for
+from ftaic.calibration import calibration_for
 from ftaic.errors import ConfigError
 from ftaic.paper import experiments as ex
 from ftaic.paper.figures import fig_normalised_statistic, fig_response, fig_spe_goal_changes
@@ -99,8 +99,34 @@ def reproduce(
         announce=lambda text: note(text, 0, 1),
     )
     cal_cam = calibration_for(cam)  # the same healthy scenario: a cache hit
+    jobs = _jobs(enc, cam, goal, paper_pid, (calibration, cal_cam), fault_seeds, healthy_seeds)
+    results_path = out / "results.json"
+    results = _run_jobs(jobs, workers, reference, results_path, note)
+    healthy = _merge_healthy(results.pop("healthy_a"), results.pop("healthy_b"))
+    results["healthy"] = healthy
+    _figures(results, out)
+    table = write_table1(results, out)
+    results["wall_time_s"] = time.perf_counter() - start
+    write_report(results, table, out)
+    serial = {k: _jsonable(v) for k, v in results.items()}
+    results_path.write_text(json.dumps(serial, indent=1) + "\n")
+    return results
+
+
+def _jobs(
+    enc: Scenario,
+    cam: Scenario,
+    goal: Scenario,
+    paper_pid: dict,
+    calibrations: tuple[Any, Any],
+    fault_seeds: list[int],
+    healthy_seeds: list[int],
+) -> dict[str, tuple]:
+    """Every experiment: name → (function, its arguments), longest first (the pool starts them
+    in this order). ``calibrations``: the encoder and the camera scenario's."""
+    calibration, cal_cam = calibrations
     half = len(healthy_seeds) // 2
-    jobs: dict[str, tuple] = {  # longest first: the pool starts them in this order
+    return {
         "healthy_a": (ex.healthy_false_alarms, enc, healthy_seeds[:half], calibration),
         "healthy_b": (ex.healthy_false_alarms, enc, healthy_seeds[half:], calibration),
         "encoder_recovery": (ex.fault_case, enc, fault_seeds, calibration, "channel"),
@@ -114,8 +140,13 @@ def reproduce(
         "goal_uaic_dynamics": (ex.goal_change_spe, goal, "uaic_dynamics", GOAL_SEEDS, paper_pid),
         "aic_camera_bias": (ex.aic_camera_bias_spe, cam, GOAL_SEEDS),
     }
+
+
+def _run_jobs(
+    jobs: dict[str, tuple], workers: int, reference: bool, results_path: Path, note: Progress
+) -> dict[str, Any]:
+    """The experiments in up to ``workers`` processes; results.json rewritten as each ends."""
     results: dict[str, Any] = {}
-    results_path = out / "results.json"
     with ProcessPoolExecutor(
         max_workers=max(1, workers), mp_context=mp.get_context("fork")
     ) as pool:
@@ -131,9 +162,11 @@ def reproduce(
             serial = {k: _jsonable(v) for k, v in results.items()}
             results_path.write_text(json.dumps(serial, indent=1) + "\n")
             note("experiments", len(results), len(jobs))
-    healthy = _merge_healthy(results.pop("healthy_a"), results.pop("healthy_b"))
-    results["healthy"] = healthy
-    # figures
+    return results
+
+
+def _figures(results: dict[str, Any], out: Path) -> None:
+    """The five figures; sets ``results["static_threshold"]`` (ψ_v and its false alarms)."""
     fig_normalised_statistic(
         results["encoder_recovery"], out / "fig_dm_encoder.png", "Encoder freeze of joint 1 at 8 s"
     )
@@ -160,12 +193,6 @@ def reproduce(
     results["static_threshold"] = _static_threshold_false_alarms(results["goal_aic"], psi_v)
     variants = [results["goal_aic"], results["goal_uaic"], results["goal_uaic_dynamics"]]
     fig_spe_goal_changes(variants, psi_v, out / "fig_spe_goal_changes.png")
-    table = write_table1(results, out)
-    results["wall_time_s"] = time.perf_counter() - start
-    write_report(results, table, out)
-    serial = {k: _jsonable(v) for k, v in results.items()}
-    results_path.write_text(json.dumps(serial, indent=1) + "\n")
-    return results
 
 
 def _merge_healthy(a: dict, b: dict) -> dict:

@@ -85,6 +85,16 @@ class PinocchioRobot(Robot):
 
     # -- limits from the URDF ------------------------------------------------------------
     @property
+    def pinocchio_model(self) -> Any:
+        """The ``pinocchio.Model`` parsed from the URDF (fingers locked), read-only by use."""
+        return self._model
+
+    @property
+    def frame_id(self) -> int:
+        """The end-effector frame's index in :attr:`pinocchio_model`."""
+        return self._frame
+
+    @property
     def position_limits(self) -> tuple[Array, Array]:
         return np.array(self._model.lowerPositionLimit), np.array(self._model.upperPositionLimit)
 

@@ -1,7 +1,7 @@
 """Sensors: encoders, velocity sensors and the distorted camera; faults; seeded noise."""
 
 from ftaic.sensors.camera import DistortedCamera, barrel_distortion, barrel_distortion_jacobian
-from ftaic.sensors.faults import FAULT_KINDS, SENSORS, ScheduledFault, apply_fault
+from ftaic.sensors.faults import FAULT_KINDS, SENSORS, ScheduledFault
 from ftaic.sensors.reading import Reading
 from ftaic.sensors.suite import SensorRun, SensorSuite
 
@@ -13,7 +13,6 @@ __all__ = [
     "ScheduledFault",
     "SensorRun",
     "SensorSuite",
-    "apply_fault",
     "barrel_distortion",
     "barrel_distortion_jacobian",
 ]

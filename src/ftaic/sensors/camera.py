@@ -1,4 +1,5 @@
-"""The camera: end-effector position seen through Brown radial (barrel) distortion (SPEC §2)."""
+"""The camera: end-effector position seen through Brown radial (barrel) distortion
+(docs/conventions.md#sensors)."""
 
 from __future__ import annotations
 

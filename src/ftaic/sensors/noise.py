@@ -1,7 +1,8 @@
 """Seeded standard-normal streams, one per trial, handed out one step at a time.
 
 Each trial owns a :class:`numpy.random.Generator`; rows are drawn in fixed-size blocks so a
-trial's noise depends only on its own seed, never on the batch it runs in (SPEC §0).
+trial's noise depends only on its own seed, never on the batch it runs in
+(docs/conventions.md#seeds-and-random-streams).
 """
 
 from __future__ import annotations
@@ -11,6 +12,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from ftaic.robots.base import Array
+from ftaic.seeds import child_seed, trial_generators
+
+__all__ = ["BLOCK_ROWS", "BatchNormalStream", "child_seed", "trial_generators"]
 
 BLOCK_ROWS = 1024
 
@@ -33,21 +37,3 @@ class BatchNormalStream:
         row = self._block[:, self._row, :]
         self._row += 1
         return row
-
-
-def child_seed(seed: int | np.random.SeedSequence, stream: int) -> np.random.SeedSequence:
-    """Child ``stream`` of a trial's seed, derived without ``ss.spawn()``: spawn() mutates
-    the caller's SeedSequence, so a reused (or twice-consulted) seed would give new noise."""
-    ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-    return np.random.SeedSequence(
-        ss.entropy, spawn_key=(*ss.spawn_key, stream), pool_size=ss.pool_size
-    )
-
-
-def trial_generators(
-    seeds: Sequence[int | np.random.SeedSequence], stream: int, streams: int = 3
-) -> list[np.random.Generator]:
-    """One Generator per trial for stream ``stream`` of ``streams`` of each trial's seed."""
-    if not 0 <= stream < streams:
-        raise ValueError(f"stream {stream} out of range for {streams} streams")
-    return [np.random.default_rng(child_seed(seed, stream)) for seed in seeds]

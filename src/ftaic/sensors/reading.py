@@ -1,4 +1,4 @@
-"""The sensor reading handed to a controller at one step (SPEC §2)."""
+"""The sensor reading handed to a controller at one step (docs/conventions.md#sensors)."""
 
 from __future__ import annotations
 

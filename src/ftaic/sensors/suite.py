@@ -1,4 +1,5 @@
-"""Encoders, velocity sensors and the distorted camera, with noise and faults (SPEC §2–3)."""
+"""Encoders, velocity sensors and the distorted camera, with noise and faults
+(docs/conventions.md#sensors, docs/conventions.md#faults-and-disturbances)."""
 
 from __future__ import annotations
 
@@ -8,14 +9,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ftaic.robots.base import Array, Robot
+from ftaic.seeds import FAULT_NOISE_STREAM, SENSOR_NOISE_STREAM, trial_generators
 from ftaic.sensors.camera import DistortedCamera
-from ftaic.sensors.faults import ScheduledFault, apply_fault
-from ftaic.sensors.noise import BatchNormalStream, trial_generators
+from ftaic.sensors.faults import ScheduledFault
+from ftaic.sensors.injection import fault_table, freeze_memory, inject_faults_into
+from ftaic.sensors.noise import BatchNormalStream
 from ftaic.sensors.reading import Reading
 
-#: index of each trial's spawned seed streams
-SENSOR_NOISE_STREAM = 0
-FAULT_NOISE_STREAM = 1
+__all__ = ["FAULT_NOISE_STREAM", "SENSOR_NOISE_STREAM", "SensorRun", "SensorSuite"]
 
 
 @dataclass(frozen=True)
@@ -59,41 +60,40 @@ class SensorRun:
             if needs_extra
             else None
         )
-        self._held: list[Array | None] = [None] * len(suite.faults)
+        self._table = fault_table(suite.faults, n, m)
+        held, held_set = freeze_memory(self._table)
+        self._held = np.stack([held] * len(seeds)) if len(seeds) else held[None]
+        self._held_set = np.stack([held_set] * len(seeds)) if len(seeds) else held_set[None]
 
     def read(self, k: int, q: Array, dq: Array) -> Reading:
-        """The reading of step k for the true state (q_k, q̇_k) of shape (B, n)."""
+        """The reading of step k for the true state (q_k, q̇_k) of shape (B, n): noise, then
+        the faults (the shared :func:`~ftaic.sensors.injection.inject_faults_into`, trial by
+        trial), then NaN on the camera between frames."""
         s = self.suite
         n, _, m = self._dims
         z = self._noise.next()
-        extra = self._extra.next() if self._extra is not None else None
         batch = q.shape[:-1]
         if s.camera is not None:
             clean_v = s.camera.mean(q)
         else:
             clean_v = np.full(batch + (m,), np.nan)
-        clean = {"encoder": q, "velocity": dq, "camera": clean_v}
-        noisy = {
-            "encoder": q + s.sigma_q * z[..., :n],
-            "velocity": dq + s.sigma_dq * z[..., n : 2 * n],
-            "camera": clean_v + s.sigma_v * z[..., 2 * n :],
-        }
-        offsets = {"encoder": 0, "velocity": n, "camera": 2 * n}
-        for i, fault in enumerate(s.faults):
-            lo = offsets[fault.sensor]
-            width = m if fault.sensor == "camera" else n
-            fault_extra = extra[..., lo : lo + width] if extra is not None else None
-            noisy[fault.sensor], self._held[i] = apply_fault(
-                fault,
-                k,
-                s.dt,
-                clean[fault.sensor],
-                noisy[fault.sensor],
-                self._held[i],
-                fault_extra,
+        clean = np.concatenate([q, dq, clean_v], axis=-1)
+        noisy = np.concatenate(
+            [q + s.sigma_q * z[..., :n], dq + s.sigma_dq * z[..., n : 2 * n],
+             clean_v + s.sigma_v * z[..., 2 * n :]], axis=-1,
+        )  # fmt: skip
+        if s.faults:
+            extra = self._extra.next() if self._extra is not None else np.zeros_like(noisy)
+            rows, clean_rows = (
+                noisy.reshape(-1, noisy.shape[-1]),
+                clean.reshape(-1, clean.shape[-1]),
             )
+            extra_rows = np.ascontiguousarray(extra).reshape(-1, noisy.shape[-1])
+            for b in range(rows.shape[0]):
+                inject_faults_into(self._table, k, s.dt, n, m, clean_rows[b], extra_rows[b],
+                                   rows[b], self._held[b], self._held_set[b])  # fmt: skip
         if s.camera is not None and k % s.camera_period != 0:
-            noisy["camera"] = np.full_like(noisy["camera"], np.nan)
+            noisy[..., 2 * n :] = np.nan
         return Reading(
-            t=k * s.dt, y_q=noisy["encoder"], y_dq=noisy["velocity"], y_v=noisy["camera"]
+            t=k * s.dt, y_q=noisy[..., :n], y_dq=noisy[..., n : 2 * n], y_v=noisy[..., 2 * n :]
         )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -34,12 +35,12 @@ class RunSetup:
     scenario: Scenario
     robot: Robot
     sensors: SensorSuite
-    controller: UAIC | AIC
+    controller: Any  # UAIC | AIC | the UKF baseline (with_ukf)
     precision: SensoryPrecision
     goals: np.ndarray  # (K, n): μ_d in force at each step
     blocked: np.ndarray  # (K,) bool: the `block` disturbance holds the arm
     n_steps: int
-    fdi: FDISystem | None = None
+    fdi: Any = None  # FDISystem | the UKF's NISDetector | None
 
     def for_scenario(self, s: Scenario) -> RunSetup:
         """The same robot, controller, camera model and detector on another scenario that
@@ -53,6 +54,24 @@ class RunSetup:
     def with_calibration(self, calibration: Calibration | None) -> RunSetup:
         """The same set-up with the detector's healthy moments (``None``: uncalibrated)."""
         return replace(self, fdi=build_fdi(self.scenario, self.robot, self.controller, calibration))
+
+    def with_ukf(self, settings=None) -> RunSetup:  # noqa: ANN001 - a UKFSettings
+        """The UKF baseline in place of the u-AIC (:mod:`ftaic.baselines.ukf_estimator`):
+        the filter (default :class:`~ftaic.baselines.ukf.UKFSettings`) with the u-AIC's PID
+        and camera model, and its NIS test at the detector's α, recovery, refractory rest
+        and dominance (none when the scenario has no detector)."""
+        from ftaic.baselines.ukf import UKFSettings
+        from ftaic.baselines.ukf_estimator import NISDetector, UKFController
+
+        if not isinstance(self.controller, UAIC):
+            raise ConfigError("the UKF baseline uses the u-AIC's PID: the set-up needs a u-AIC")
+        ctrl = UKFController(settings or UKFSettings(), self.controller, self.robot)
+        detector = None
+        if self.fdi is not None:
+            fs = self.fdi.settings
+            detector = NISDetector(fs.alpha, fs.recovery, fs.refractory_steps,
+                                   fs.isolation.dominance, self.robot.n, self.robot.task_dim)  # fmt: skip
+        return replace(self, controller=ctrl, fdi=detector)
 
 
 def build_camera_model(s: Scenario, robot: Robot) -> CameraModel | None:
@@ -178,7 +197,8 @@ def schedule(s: Scenario, robot: Robot) -> tuple[SensorSuite, np.ndarray, np.nda
 
 
 def build_run(s: Scenario, source: str = "scenario", free_energy: bool = True) -> RunSetup:
-    """Build and check a run; an unstable gradient step is a ConfigError (SPEC §5).
+    """Build and check a run; an unstable gradient step is a ConfigError
+    (docs/conventions.md#stability-of-the-belief-step).
 
     ``free_energy=False`` skips evaluating F each step (Monte Carlo runs that need only
     residuals and trajectories; the u-AIC then records F as NaN)."""
@@ -233,8 +253,8 @@ def fdi_settings(s: Scenario) -> FDISettings:
 def build_fdi(
     s: Scenario, robot: Robot, controller: UAIC | AIC, calibration: Calibration | None
 ) -> FDISystem:
-    """The FDI of a scenario; F_p and F_v predict as the controller does (u-AIC) or by
-    Eq. (12) (AIC)."""
+    """The FDI of a scenario; F_p and F_v predict as the controller does (u-AIC) or with
+    constant velocity (AIC)."""
     c = s.controller
     n, m, dt = robot.n, robot.task_dim, s.simulation.dt
     est = EstimatorSettings(

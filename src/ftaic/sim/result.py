@@ -1,14 +1,81 @@
-"""The result of a closed-loop run: named arrays, one row per recorded step."""
+"""The result of a closed-loop run: named arrays, one row per recorded step, and the
+detector's typed record (per test, per step) with its isolation events.
+
+Single runs have shape (K, ·); batches (B, K, ·). Arrays not recorded have a step axis of
+length 0 (trajectories) or are ``None`` (detector parts).
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from ftaic.diagnosis.streaming import StreamSummary
 from ftaic.robots.base import Array
+from ftaic.vocabulary import isolation_label
+
+#: the trajectories of a result, in the order of its fields
+TRAJECTORY = ("q", "dq", "mu_q", "mu_dq", "u", "F", "residual", "y_q", "y_dq", "y_v")
+
+
+@dataclass(frozen=True)
+class TestRecord:
+    """One residual test per step: d² (the UKF's: its NIS), the threshold on it, the
+    normalised statistic (an alarm is above the test's level;
+    docs/conventions.md#fault-detection) and the alarm; (B, K) or (K,)."""
+
+    d2: Array
+    threshold: Array
+    normalized: Array
+    alarm: Array
+
+    def trial(self, i: int) -> TestRecord:
+        return TestRecord(self.d2[i], self.threshold[i], self.normalized[i], self.alarm[i])
+
+
+@dataclass(frozen=True)
+class DetectorRecord:
+    """What the detector did: per test (``"controller"``, ``"proprioceptive"``,
+    ``"visual"``) its per-step record (empty when per-step records were not kept), the
+    detector's alarm per step, the streamed run summary, and in "on" mode the isolation
+    events ``(step, sensor code, channel)`` per trial (channel −1: the whole sensor) with
+    their exact count (the fast path keeps the first 4096 of a run)."""
+
+    tests: dict[str, TestRecord]
+    alarm: Array | None
+    summary: StreamSummary | None
+    events: list[list[tuple[int, int, int]]] | None = None
+    event_count: Array | None = None
+
+    def trial(self, i: int) -> DetectorRecord:
+        return DetectorRecord(
+            tests={k: t.trial(i) for k, t in self.tests.items()},
+            alarm=None if self.alarm is None else self.alarm[i],
+            summary=None if self.summary is None else self.summary.trial(i),
+            events=None if self.events is None else [self.events[i]],
+            event_count=None if self.event_count is None else self.event_count[i : i + 1],
+        )
+
+    def trial_events(self) -> list[tuple[int, int, int]]:
+        """A single run's isolation events (empty when there were none or no isolation)."""
+        return list(self.events[0]) if self.events else []
+
+
+@dataclass(frozen=True)
+class MonitorRecord:
+    """The residuals each test would see, per step (calibration, ``fdi_mode = "monitor"``):
+    the controller's tested channels, F_p's (2n) and F_v's (m; ``None`` without camera)."""
+
+    controller: Array
+    proprioceptive: Array
+    visual: Array | None
+
+    def trial(self, i: int) -> MonitorRecord:
+        visual = None if self.visual is None else self.visual[i]
+        return MonitorRecord(self.controller[i], self.proprioceptive[i], visual)
 
 
 @dataclass(frozen=True)
@@ -16,7 +83,9 @@ class SimulationResult:
     """Recorded trajectories. Single runs have shape (K, ·); batches (B, K, ·).
 
     ``u`` is the torque applied during each step; ``mu_dq`` is μ′ for the AIC; ``residual``
-    the stacked innovation [ε_yq, ε_yq̇, ε_yv] (NaN where missing); ``F`` the free energy.
+    the stacked innovation [ε_yq, ε_yq̇, ε_yv] (NaN where missing; the UKF's ν); ``F`` the
+    free energy; ``detector`` the detector's record (``None`` without one); ``monitor`` the
+    calibration residuals.
     """
 
     t: Array
@@ -35,7 +104,8 @@ class SimulationResult:
     scenario_name: str
     controller: str
     wall_time_s: float
-    extra: dict[str, Any] = field(default_factory=dict)
+    detector: DetectorRecord | None = None
+    monitor: MonitorRecord | None = None
 
     @property
     def n(self) -> int:
@@ -45,23 +115,64 @@ class SimulationResult:
     def batched(self) -> bool:
         return self.q.ndim == 3
 
+    @property
+    def events(self) -> list[tuple[int, int, int]]:
+        """A single run's isolation events (step, sensor code, channel)."""
+        return self.detector.trial_events() if self.detector is not None else []
+
+    @property
+    def summary(self) -> StreamSummary:
+        """The detector's streamed run summary; a run without a detector has none."""
+        if self.detector is None or self.detector.summary is None:
+            raise ValueError("this run has no detector summary: run it with its [fdi] enabled")
+        return self.detector.summary
+
     def trial(self, i: int) -> SimulationResult:
         """The i-th trial of a batch as a single-run result."""
         if not self.batched:
             raise ValueError("not a batch result")
         names = ("q", "dq", "mu_q", "mu_dq", "u", "goal", "F", "residual", "y_q", "y_dq", "y_v")
-        return SimulationResult(
-            t=self.t,
+        return replace(
+            self,
             **{k: getattr(self, k)[i] for k in names},
             seeds=(self.seeds[i],),
-            scenario_name=self.scenario_name,
-            controller=self.controller,
-            wall_time_s=self.wall_time_s,
-            extra={k: _trial_of(v, i) for k, v in self.extra.items()},
+            detector=None if self.detector is None else self.detector.trial(i),
+            monitor=None if self.monitor is None else self.monitor.trial(i),
         )
 
+    @property
+    def extra(self) -> dict[str, Any]:
+        """The record as the string-keyed dict of earlier versions (``d2_<test>``,
+        ``threshold_<test>``, ``norm_<test>``, ``alarm_<test>``, ``alarm``, ``fdi_stream``,
+        ``events``, ``event_count``, ``residual_c``/``_p``/``_v``): kept for old scripts;
+        new code reads :attr:`detector` and :attr:`monitor`."""
+        out: dict[str, Any] = {}
+        det, mon = self.detector, self.monitor
+        if det is not None:
+            for name, rec in det.tests.items():
+                out[f"d2_{name}"], out[f"threshold_{name}"] = rec.d2, rec.threshold
+                out[f"norm_{name}"], out[f"alarm_{name}"] = rec.normalized, rec.alarm
+            if det.alarm is not None:
+                out["alarm"] = det.alarm
+            if det.summary is not None:
+                out["fdi_stream"] = det.summary
+            if det.events is not None:
+                events = np.array([None] * len(det.events), dtype=object)
+                for i, ev in enumerate(det.events):
+                    events[i] = ev
+                out["events"] = events[0] if not self.batched else events
+                count = det.event_count
+                assert count is not None  # kept with the events
+                out["event_count"] = count[0] if not self.batched else count
+        if mon is not None:
+            out["residual_c"], out["residual_p"] = mon.controller, mon.proprioceptive
+            if mon.visual is not None:
+                out["residual_v"] = mon.visual
+        return out
+
     def to_frame(self, every: int = 1) -> pd.DataFrame:
-        """The SPEC §11 ``trajectory.csv`` columns: t, q, dq, mu_q, mu_dq, u, goal, F."""
+        """The ``trajectory.csv`` columns (docs/conventions.md#output-files): t, q, dq, mu_q,
+        mu_dq, u, goal, F, and with a detector its columns."""
         if self.batched:
             raise ValueError("to_frame() takes a single run; use result.trial(i)")
         sl = slice(None, None, every)
@@ -81,36 +192,26 @@ class SimulationResult:
         return pd.DataFrame(cols)
 
     def _fdi_columns(self, sl: slice) -> dict[str, Any]:
-        """SPEC §11's FDI columns: d2, d2_threshold, alarm, isolated, d2_p, d2_v (+ ours)."""
-        x = self.extra
-        if "alarm" not in x:
+        """The detector's columns: d2, d2_threshold, alarm, isolated, d2_p, d2_v, and the
+        thresholds of F_p's and F_v's tests."""
+        det = self.detector
+        if det is None or det.alarm is None:
             return {}
         cols: dict[str, Any] = {}
         for suffix, test in (("", "controller"), ("_p", "proprioceptive"), ("_v", "visual")):
-            if f"d2_{test}" in x:
-                cols[f"d2{suffix}"] = x[f"d2_{test}"][sl]
+            if test in det.tests:
+                cols[f"d2{suffix}"] = det.tests[test].d2[sl]
                 if suffix == "":
-                    cols["d2_threshold"] = x[f"threshold_{test}"][sl]
-                    cols["alarm"] = x["alarm"][sl].astype(int)
+                    cols["d2_threshold"] = det.tests[test].threshold[sl]
+                    cols["alarm"] = det.alarm[sl].astype(int)
                     cols["isolated"] = self._isolated_column()[sl]
         for suffix, test in (("_p", "proprioceptive"), ("_v", "visual")):
-            if f"threshold_{test}" in x:
-                cols[f"d2{suffix}_threshold"] = x[f"threshold_{test}"][sl]
+            if test in det.tests:
+                cols[f"d2{suffix}_threshold"] = det.tests[test].threshold[sl]
         return cols
 
     def _isolated_column(self) -> np.ndarray:
-        from ftaic.diagnosis.fdi import SENSOR_NAMES
-
         col = np.full(len(self.t), "", dtype=object)
-        for k, sensor, channel in self.extra.get("events", []) or []:
-            col[k] = SENSOR_NAMES[sensor] + ("" if channel < 0 else f":{channel}")
+        for k, sensor, channel in self.events:
+            col[k] = isolation_label(sensor, channel)
         return col
-
-
-def _trial_of(value: Any, i: int) -> Any:
-    """Trial i of a per-trial extra (arrays, and summaries with a ``trial`` method)."""
-    if isinstance(value, np.ndarray):
-        return value[i]
-    if hasattr(value, "trial"):
-        return value.trial(i)
-    return value

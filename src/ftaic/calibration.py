@@ -1,0 +1,325 @@
+"""Calibrating detectors on healthy runs, on either path: a scenario's (seeded healthy runs
+of it, cached on disk) and a campaign variant's (the campaign's own healthy calibration
+trials). The pure parts (seeds, keys, the file format) are :mod:`ftaic.diagnosis.calibration`.
+
+Both run the same two phases (docs/conventions.md#fault-detection):
+
+1. **moments**: healthy runs in ``fdi_mode = "monitor"`` give each test's residual moments
+   r̄, C_r (:func:`accumulate_moments`);
+2. **run level** (when asked): further healthy runs tested with those moments give each
+   test's largest normalised statistic per run (:func:`run_maxima`); with ``run_level =
+   "max"`` the alarm level is max(1, α · the largest of them).
+
+A scenario's moments are accumulated per step (then pooled for ``moments = "static"``); a
+campaign's pooled as they come (its trials' goals differ, so only static moments apply).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ftaic.campaign.sampling import calibration_trial, trial_scenario
+from ftaic.campaign.spec import Campaign, Variant
+from ftaic.config.scenario_schema import Scenario
+from ftaic.diagnosis.calibration import (
+    FORMAT_VERSION,
+    MOMENTS_KEY,
+    THRESHOLD_KEY,
+    cached_calibration_path,
+    calibration_key,
+    calibration_seeds,
+    healthy_scenario,
+    load_calibration,
+    save_calibration,
+)
+from ftaic.diagnosis.fdi import Calibration
+from ftaic.diagnosis.moments import MomentAccumulator
+from ftaic.errors import ConfigError
+from ftaic.sim.build import RunSetup, build_run
+from ftaic.sim.dispatch import run
+from ftaic.sim.result import SimulationResult
+
+Progress = Callable[[int, int], None]
+BATCH = 100  # a scenario's healthy runs per batch
+#: a campaign's run-level calibration trials start here in its calibration stream
+THRESHOLD_OFFSET = 500_000
+
+
+# -- the two phases ----------------------------------------------------------------------
+
+
+def accumulate_moments(
+    results: Iterable[SimulationResult], pooled: bool, into: dict[str, MomentAccumulator]
+) -> dict[str, MomentAccumulator]:
+    """Add the monitored residuals of ``results`` to each test's accumulator (per step, or
+    ``pooled`` into one row as they come)."""
+    for r in results:
+        mon = r.monitor
+        assert mon is not None, "calibration runs record their residuals (fdi_mode monitor)"
+        for test, res in (("controller", mon.controller), ("proprioceptive", mon.proprioceptive),
+                          ("visual", mon.visual)):  # fmt: skip
+            if res is None:
+                continue
+            if test not in into:
+                into[test] = MomentAccumulator(1 if pooled else res.shape[1], res.shape[-1])
+            into[test].add(res.reshape(-1, 1, res.shape[-1]) if pooled else res)
+    return into
+
+
+def run_maxima(results: Iterable[SimulationResult], tests: Sequence[str]) -> dict[str, list[float]]:
+    """Each test's largest normalised statistic per healthy run (the run's streamed maximum
+    of statistic / level, the level being 1 in calibration)."""
+    out: dict[str, list[float]] = {t: [] for t in tests}
+    for r in results:
+        summary = r.summary
+        for t in tests:
+            if t in summary.tests:
+                out[t].extend(float(x) for x in summary.max_ratio(t))
+    return {t: v for t, v in out.items() if v}
+
+
+# -- a scenario --------------------------------------------------------------------------
+
+
+def _monitor_batch(args) -> dict[str, MomentAccumulator]:  # noqa: ANN001
+    scenario, seeds, reference, threads = args
+    setup = build_run(scenario, free_energy=False)
+    r = run(setup, seeds, fdi_mode="monitor", record=(), reference=reference, workers=threads)
+    return accumulate_moments([r], pooled=False, into={})
+
+
+def _test_batch(args) -> dict[str, list[float]]:  # noqa: ANN001
+    scenario, seeds, moments, reference, threads = args
+    setup = build_run(scenario, free_energy=False).with_calibration(Calibration(moments))
+    r = run(setup, seeds, fdi_mode="test", record=(), reference=reference, workers=threads)
+    return run_maxima([r], list(moments))
+
+
+def _merge(parts: list[dict[str, MomentAccumulator]]) -> dict[str, MomentAccumulator]:
+    total = parts[0]
+    for part in parts[1:]:
+        for name, acc in part.items():
+            t = total[name]
+            t.count += acc.count
+            t.sum += acc.sum
+            t.sum_outer += acc.sum_outer
+            t.runs += acc.runs
+    return total
+
+
+def _map(fn, jobs: list, workers: int, progress: Progress | None, done: int, total: int):  # noqa: ANN001
+    """fn over jobs (a batch of seeds each) in ``workers`` processes; progress by runs."""
+    results = []
+    sizes = [len(job[1]) for job in jobs]
+    if workers <= 1 or len(jobs) <= 1:
+        outputs: Iterable = map(fn, jobs)
+        pool = None
+    else:
+        import multiprocessing as mp
+
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"))
+        outputs = pool.map(fn, jobs)
+    try:
+        for res, size in zip(outputs, sizes, strict=True):
+            results.append(res)
+            done += size
+            if progress:
+                progress(done, total)
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    return results, done
+
+
+def calibrate(
+    scenario: Scenario,
+    runs: int | None = None,
+    threshold_runs: int | None = None,
+    progress: Progress | None = None,
+    workers: int | None = None,
+    reference: bool = False,
+) -> tuple[Calibration, dict]:
+    """Healthy moments and run-level statistics for ``scenario``'s detector.
+
+    The fast path runs each batch of runs on ``workers`` threads in this process; the
+    reference path runs batches in ``workers`` processes."""
+    healthy = healthy_scenario(scenario)
+    f = healthy.fdi
+    runs = f.calibration_runs if runs is None else runs
+    threshold_runs = f.threshold_runs if threshold_runs is None else threshold_runs
+    if runs < 10:
+        raise ConfigError(f"--runs: got {runs}; expected at least 10 healthy runs (100+ advised)")
+    workers = min(2, os.cpu_count() or 1) if workers is None else workers
+    procs, threads = (workers, 1) if reference else (1, workers)
+    total = runs + threshold_runs
+    seeds = calibration_seeds(MOMENTS_KEY, runs)
+    jobs = [(healthy, seeds[i : i + BATCH], reference, threads) for i in range(0, runs, BATCH)]
+    parts, done = _map(_monitor_batch, jobs, procs, progress, 0, total)
+    moments = {name: acc.moments(f.moments) for name, acc in _merge(parts).items()}
+    maxima: dict[str, np.ndarray] = {}
+    if threshold_runs > 0:
+        seeds = calibration_seeds(THRESHOLD_KEY, threshold_runs)
+        test_jobs = [(healthy, seeds[i : i + BATCH], moments, reference, threads)
+                     for i in range(0, threshold_runs, BATCH)]  # fmt: skip
+        outs, done = _map(_test_batch, test_jobs, procs, progress, done, total)
+        for name in outs[0]:
+            maxima[name] = np.concatenate([o[name] for o in outs]) / f.alpha
+    tests = [t for t in f.tests if t in maxima]
+    union = np.max(np.stack([maxima[t] for t in tests]), axis=0) if tests else np.zeros(0)
+    levels: dict[str, float] = {t: float(maxima[t].max()) for t in tests}
+    cal = Calibration(moments, levels, float(union.max()) if union.size else 1.0)
+    meta = {"scenario": scenario.name, "key": calibration_key(scenario), "runs": runs,
+            "threshold_runs": threshold_runs, "moments": f.moments,
+            "union_run_max": union.tolist(), "format": FORMAT_VERSION}  # fmt: skip
+    return cal, meta
+
+
+def calibration_for(
+    scenario: Scenario,
+    progress: Progress | None = None,
+    announce: Callable[[str], None] | None = None,
+    reference: bool = False,
+) -> Calibration:
+    """The scenario's calibration: its file, else the disk cache, else computed and cached."""
+    if scenario.fdi.calibration is not None:
+        cal, meta = load_calibration(scenario.fdi.calibration)
+        if meta.get("key") != calibration_key(scenario):
+            raise ConfigError(
+                f"fdi.calibration: {scenario.fdi.calibration} was made for another set-up "
+                f"(scenario {meta.get('scenario')!r}); recalibrate with `ftaic calibrate`"
+            )
+        return cal
+    path = cached_calibration_path(scenario)
+    if path.exists():
+        try:
+            return load_calibration(path)[0]
+        except ConfigError:
+            pass  # a corrupt cache entry is recomputed
+    if announce:
+        announce(
+            f"calibrating the detector on {scenario.fdi.calibration_runs} + "
+            f"{scenario.fdi.threshold_runs} healthy runs (cached in {path.parent})"
+        )
+    cal, meta = calibrate(scenario, progress=progress, reference=reference)
+    save_calibration(cal, meta, path)
+    return cal
+
+
+# -- a campaign variant ------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class VariantCalibration:
+    """What a variant's detector needs beyond its scenario."""
+
+    calibration: Calibration | None
+    static_thresholds: tuple[float, float, float] | None = None
+
+
+def variant_calibration_key(campaign: Campaign, variant: Variant) -> str:
+    """Variants with the same key share a calibration: the scenario minus fdi.recovery."""
+    data = campaign.variant_data(variant.name)
+    fdi = dict(data.get("fdi", {}))
+    fdi.pop("recovery", None)
+    payload = {
+        "scenario": {**data, "fdi": fdi},
+        "kind": variant.kind,
+        "static": variant.static_thresholds,
+        "seed": campaign.seed,
+        "duration": campaign.run_duration,
+        "targets": campaign.targets.model_dump(),
+        "disturbances": campaign.disturbances.model_dump(),
+    }
+    text = json.dumps(payload, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def needs_calibration(campaign: Campaign, variant: Variant) -> bool:
+    s = campaign.variant_scenario(variant.name)
+    if variant.kind != "scenario" or not s.fdi.enabled:
+        return False
+    return s.fdi.method == "chebyshev" or variant.static_thresholds == "healthy_max"
+
+
+def _spe_max(residual: np.ndarray, n: int) -> np.ndarray:
+    """Per sensor (encoder, velocity, camera): max over steps of ε_sᵀε_s (NaN → 0)."""
+    r = np.nan_to_num(residual, nan=0.0)
+    blocks = (r[..., :n], r[..., n : 2 * n], r[..., 2 * n :])
+    return np.array([float(np.max(np.sum(b * b, axis=-1), initial=0.0)) for b in blocks])
+
+
+def _trial_runs(campaign, variant, base, indices, fdi_mode, reference, progress, done):  # noqa: ANN001
+    """The variant's calibration trials ``indices`` one at a time (a generator of results)."""
+    for count, j in enumerate(indices, 1):
+        setup = base.for_scenario(trial_scenario(campaign, variant, calibration_trial(campaign, j)))
+        seeds = [setup.scenario.simulation.seed]
+        yield run(setup, seeds, fdi_mode=fdi_mode, record=(), reference=reference, workers=1)
+        if progress:
+            progress(done + count, None)
+
+
+def calibrate_variant(
+    campaign: Campaign,
+    variant: Variant,
+    base: RunSetup,
+    progress: Callable[[int, int], None] | None = None,
+    reference: bool = False,
+) -> VariantCalibration:
+    """Run the variant's healthy calibration trials, one at a time, on either path."""
+    f = base.scenario.fdi
+    runs = f.calibration_runs
+    extra_runs = f.threshold_runs if (f.method == "chebyshev" and f.run_level == "max") else 0
+    total = runs + extra_runs
+    report = (lambda done, _: progress(done, total)) if progress else None
+    spe, acc = np.zeros(3), dict[str, MomentAccumulator]()
+    for r in _trial_runs(campaign, variant, base, range(runs), "monitor", reference, report, 0):
+        accumulate_moments([r], pooled=f.moments == "static", into=acc)
+        if variant.static_thresholds == "healthy_max":
+            spe = np.maximum(spe, _spe_max(r.monitor.controller[0], base.robot.n))
+    thresholds = (
+        tuple(float(x) for x in spe) if variant.static_thresholds == "healthy_max" else None
+    )
+    if f.method != "chebyshev":
+        return VariantCalibration(None, thresholds)  # type: ignore[arg-type]
+    moments = {n: a.moments(f.moments) for n, a in acc.items() if not f.tests or n in f.tests}
+    cal = Calibration(moments=moments)
+    if extra_runs:
+        tested = base.with_calibration(cal)
+        indices = range(THRESHOLD_OFFSET, THRESHOLD_OFFSET + extra_runs)
+        trials = _trial_runs(campaign, variant, tested, indices, "test", reference, report, runs)
+        maxima = run_maxima(trials, list(moments))
+        levels = {name: max(v) / f.alpha for name, v in maxima.items()}
+        cal = Calibration(moments, levels, max(max(v) for v in maxima.values()) / f.alpha)
+    return VariantCalibration(cal, thresholds)  # type: ignore[arg-type]
+
+
+def variant_setup(campaign: Campaign, variant: Variant, vc: VariantCalibration | None) -> RunSetup:
+    """The variant's set-up (GP, controller, detector), calibrated; trials replace the
+    schedule with :meth:`RunSetup.for_scenario`. A UKF variant runs the Kalman baseline."""
+    s = campaign.variant_scenario(variant.name)
+    if vc is not None and vc.static_thresholds is not None:
+        st = dict(zip(("encoder", "velocity", "camera"), vc.static_thresholds, strict=True))
+        s = s.updated({"fdi": {"static_thresholds": st}})
+    setup = build_run(s, source=f"{campaign.source}: variants.{variant.name}", free_energy=False)
+    if vc is not None and vc.calibration is not None:
+        setup = setup.with_calibration(vc.calibration)
+    return setup.with_ukf() if variant.kind == "ukf" else setup
+
+
+def to_jsonable(vc: VariantCalibration) -> dict[str, Any]:
+    """For the campaign's calibration.json record (the moments are saved separately)."""
+    cal = vc.calibration
+    return {
+        "static_thresholds": vc.static_thresholds,
+        "levels": None if cal is None else cal.levels,
+        "union_level": None if cal is None else cal.union_level,
+        "runs": None if cal is None else {k: m.runs for k, m in cal.moments.items()},
+    }

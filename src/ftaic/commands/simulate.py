@@ -1,0 +1,107 @@
+"""``ftaic simulate``: one scenario → trajectory.csv, summary.json, scenario.toml (response.png)."""
+
+from __future__ import annotations
+
+import functools
+import json
+import warnings
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ftaic.commands.common import (
+    check_every,
+    check_out,
+    check_seed,
+    make_out_dir,
+    name_source,
+    progress_bar,
+    show_warning,
+)
+from ftaic.errors import ConfigError, FtaicError
+
+
+def simulate(
+    scenario: Annotated[
+        Path, typer.Argument(help="Scenario TOML file (docs/conventions.md#scenario-files).")
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Output folder.")],
+    seed: Annotated[
+        int | None,
+        typer.Option("--seed", callback=check_seed, help="Override the scenario's seed (>= 0)."),
+    ] = None,
+    plot: Annotated[bool, typer.Option("--plot", help="Also write response.png.")] = False,
+    every: Annotated[
+        int, typer.Option("--every", callback=check_every, help="Write every K-th step (>= 1).")
+    ] = 1,
+    reference: Annotated[
+        bool,
+        typer.Option("--reference", help="Run the NumPy reference path, not the compiled one."),
+    ] = False,
+) -> None:
+    """Run one scenario; write trajectory.csv, summary.json, scenario.toml (and response.png)."""
+    from ftaic.scenario import load_scenario
+
+    s = load_scenario(scenario)  # before the heavy imports: a bad file fails fast
+    used_seed = s.simulation.seed if seed is None else seed
+    s = s.updated({"simulation": {"seed": used_seed}})
+
+    from ftaic.metrics import summary
+    from ftaic.simulation import simulate as run
+
+    check_out(out)
+    calibration = _calibration_if_needed(s, str(scenario), reference)
+    with warnings.catch_warnings(), progress_bar(f"simulate {s.name}") as bar:
+        warnings.showwarning = functools.partial(show_warning, source=str(scenario))
+        task = bar.add_task("run", total=s.n_steps)
+        # the build checks the gradient step's stability
+        # (docs/conventions.md#stability-of-the-belief-step)
+        try:
+            result = run(
+                s,
+                progress=lambda k, total: bar.update(task, completed=k),
+                calibration=calibration,
+                reference=reference,
+            )
+        except ConfigError as exc:
+            raise ConfigError(name_source(str(exc), str(scenario))) from None
+    make_out_dir(out)
+    try:
+        result.to_frame(every).to_csv(out / "trajectory.csv", index=False, float_format="%.10g")
+        sm = summary(result)
+        if s.fdi.enabled:
+            from ftaic.diagnosis.evaluation import fdi_summary
+
+            sm.update(fdi_summary(result, s))
+        (out / "summary.json").write_text(json.dumps(sm, indent=2) + "\n")
+        (out / "scenario.toml").write_text(s.to_toml())
+        if plot:
+            from ftaic.plotting import plot_response
+
+            plot_response(result, out / "response.png", [f.t_start for f in s.faults])
+    except OSError as exc:
+        raise FtaicError(
+            f"--out: cannot write into {out} ({exc.strerror or exc}); choose another folder"
+        ) from None
+    typer.echo(
+        f"wrote {out}/trajectory.csv, summary.json, scenario.toml"
+        + (", response.png" if plot else "")
+        + f" ({result.wall_time_s:.1f} s)"
+    )
+
+
+def _calibration_if_needed(s, source: str, reference: bool = False):
+    """With the FDI on: the scenario's calibration file, the cache, or one computed now."""
+    if not (s.fdi.enabled and s.fdi.method == "chebyshev"):
+        return None
+    from ftaic.calibration import calibration_for
+
+    with progress_bar("calibrate") as bar:
+        task = bar.add_task("calibrate", total=s.fdi.calibration_runs + s.fdi.threshold_runs)
+        return calibration_for(
+            s,
+            progress=lambda done, total: bar.update(task, completed=done),
+            announce=lambda text: typer.echo(text, err=True),
+            reference=reference,
+        )

@@ -1,0 +1,120 @@
+"""The scenario's ``[fdi]`` section: detection, isolation and recovery
+(docs/conventions.md#fault-detection, docs/conventions.md#isolation-and-recovery)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from pydantic import Field
+
+from ftaic.config.fields import NonNegFloat, PositiveFloat, Section
+from ftaic.vocabulary import (
+    TESTS,
+    DetectionMethod,
+    MomentKind,
+    RecoveryName,
+    RunLevel,
+    TestName,
+    ThresholdForm,
+)
+
+_ALL_TESTS: tuple[TestName, ...] = TESTS
+
+
+class ProprioceptiveEstimator(Section):
+    """F_p (the paper's Eq. 25): encoders + velocity sensors + prior, its own precisions
+    (docs/conventions.md#isolation-and-recovery)."""
+
+    encoder: NonNegFloat = Field(
+        default=0.02, description="F_p's encoder precision (relative weight)"
+    )
+    velocity: NonNegFloat = Field(
+        default=1.0, description="F_p's velocity sensor precision (relative weight)"
+    )
+
+
+class VisualEstimator(Section):
+    """F_v (Eq. 26): camera + prior, its own precision."""
+
+    camera: NonNegFloat = Field(default=0.5, description="F_v's camera precision (relative weight)")
+
+
+class StaticThresholds(Section):
+    """ψ_s of the earlier work's static test on ε_sᵀ ε_s (method = "static_spe")."""
+
+    encoder: PositiveFloat = Field(default=1e9, description="ψ of the encoders' ε_qᵀ ε_q (rad²)")
+    velocity: PositiveFloat = Field(
+        default=1e9, description="ψ of the velocity sensors' ε_q̇ᵀ ε_q̇ (rad²/s²)"
+    )
+    camera: PositiveFloat = Field(default=1e9, description="ψ of the camera's ε_vᵀ ε_v (m²)")
+
+
+class FDI(Section):
+    """``[fdi]``: fault detection, isolation and recovery (docs/fdi.md)."""
+
+    enabled: bool = Field(default=False, description="run the detector, isolation and recovery")
+    alpha: Annotated[float, Field(gt=0, le=1)] = Field(
+        default=0.05, description="the per-step false-alarm bound α: alarm when d² > n_r/α"
+    )
+    moments: MomentKind = Field(
+        default="time_varying",
+        description="healthy residual moments per time step (the paper's) or static (pooled)",
+    )
+    threshold_form: ThresholdForm = Field(
+        default="squared",
+        description="squared: d² > n_r/α (Chebyshev); paper_literal: the unsquared d_M > n_r/α",
+    )
+    recovery: RecoveryName = Field(
+        default="channel",
+        description="on isolation, zero the precision of the channel, of the whole sensor (the "
+        "paper's P = 0), or none",
+    )
+    run_level: RunLevel = Field(
+        default="none",
+        description="run-level false-alarm control: max raises the threshold to the largest "
+        "normalised statistic of threshold_runs healthy runs (per-run rate ~ 1/(runs+1))",
+    )
+    method: DetectionMethod = Field(
+        default="chebyshev",
+        description="chebyshev (the paper's test) or static_spe (the earlier work's threshold "
+        "ψ_s on ε_sᵀ ε_s per sensor)",
+    )
+    tests: list[TestName] = Field(
+        default_factory=lambda: list(_ALL_TESTS),
+        description="the residual tests run: the controlling estimator's, F_p's, F_v's",
+    )
+    calibration_runs: Annotated[int, Field(ge=10, le=100000)] = Field(
+        default=200, description="healthy runs for the residual moments"
+    )
+    threshold_runs: Annotated[int, Field(ge=10, le=100000)] = Field(
+        default=200, description="further healthy runs for run_level = 'max'"
+    )
+    calibration: str | None = Field(
+        default=None, description="a file of `ftaic calibrate`; omitted: computed on demand, cached"
+    )
+    kappa_mu: PositiveFloat = Field(
+        default=200.0, description="learning rate κ_μ of the isolation estimators F_p and F_v"
+    )
+    prior: NonNegFloat = Field(
+        default=1.0, description="prior precision of F_p and F_v (relative weight)"
+    )
+    exclusion_steps: Annotated[int, Field(ge=1)] = Field(
+        default=10,
+        description="steps F_p and F_v must stay silent after the controller's alarm for the "
+        "camera to be isolated by exclusion",
+    )
+    refractory_steps: Annotated[int, Field(ge=0)] = Field(
+        default=200, description="steps after an isolation during which no other isolation is made"
+    )
+    dominance: Annotated[float, Field(ge=1)] = Field(
+        default=3.0,
+        description="a channel is named if its |z| is this many times every other's (else the "
+        "whole sensor)",
+    )
+    proprioceptive: ProprioceptiveEstimator = Field(
+        default_factory=ProprioceptiveEstimator, description="F_p, proprioceptive"
+    )
+    visual: VisualEstimator = Field(default_factory=VisualEstimator, description="F_v, visual")
+    static_thresholds: StaticThresholds = Field(
+        default_factory=StaticThresholds, description="ψ_s per sensor of method = 'static_spe'"
+    )

@@ -1,0 +1,165 @@
+r"""The camera in the compiled loop: its barrel distortion, the exact camera map, and the
+controller's observation model g_v(μ_q) (the GP of Eq. 13–14, its table, or the exact map).
+
+Twins of :mod:`ftaic.sensors.camera` and :mod:`ftaic.gp`; sums run sequentially where NumPy
+sums pairwise (a difference of ~1e-12, tested in ``tests/equivalence``).
+"""
+
+from __future__ import annotations
+
+import math
+
+from ftaic.fast.layouts import EXACT_CAMERA, GP, GP_TABLE
+from ftaic.fast.robot import end_effector_into
+from ftaic.jit import hot
+
+
+@hot
+def fill(dst, value):
+    for i in range(dst.shape[0]):
+        dst[i] = value
+
+
+@hot
+def barrel_distortion_into(dist, want_jac, g, J):
+    """In place: the image-plane coordinates g[0:2] ← g (1 + K1 r² + K2 r⁴ + K3 r⁶) with
+    r² = g0² + g1², and J's first two rows ← ∂p_d/∂p J (barrel_distortion[_jacobian]);
+    J ← 0 when no Jacobian is asked for. A third coordinate (depth) is left alone."""
+    p0, p1 = g[0], g[1]
+    r2 = p0 * p0 + p1 * p1
+    scale = 1.0 + dist[0] * r2 + dist[1] * r2**2 + dist[2] * r2**3
+    g[0], g[1] = p0 * scale, p1 * scale
+    if not want_jac:
+        for o in range(J.shape[0]):
+            fill(J[o], 0.0)
+        return
+    ds = dist[0] + 2 * dist[1] * r2 + 3 * dist[2] * r2**2
+    d00 = scale + 2.0 * ds * (p0 * p0)
+    d01 = 0.0 + 2.0 * ds * (p0 * p1)
+    d11 = scale + 2.0 * ds * (p1 * p1)
+    for k in range(J.shape[1]):
+        f0, f1 = J[0, k], J[1, k]
+        J[0, k] = d00 * f0 + d01 * f1
+        J[1, k] = d01 * f0 + d11 * f1
+
+
+@hot
+def exact_camera_into(robot, chain_work, dist, q, want_jac, g, J):
+    """y_v = p (1 + K1 r² + K2 r⁴ + K3 r⁶) of the end effector p(q) (DistortedCamera): the
+    planar arm's p = (x, z), or a chain's 3-D p distorted in its image plane (x, y)."""
+    end_effector_into(robot, chain_work, q, want_jac, g, J)
+    barrel_distortion_into(dist, want_jac, g, J)
+
+
+@hot
+def se_kernel_into(cam, q, k):
+    r"""The squared-exponential ARD kernel between q and every training input, Eq. (13):
+    :math:`k_i = \sigma_f^2 \exp(-\tfrac12 \sum_j \theta_j (q_j - X_{ij})^2)` into ``k`` (N,)
+    (the white-noise term is on the training diagonal only)."""
+    X, theta = cam.x_train, cam.theta
+    N, n = X.shape
+    for i in range(N):
+        quad = 0.0
+        for j in range(n):
+            d = q[j] - X[i, j]
+            quad += theta[j] * d * d
+        k[i] = cam.signal_var * math.exp(-0.5 * quad)
+
+
+@hot
+def gp_mean_and_jacobian_into(cam, q, want_jac, g, J, k):
+    r"""The GP's prediction and its Jacobian, Eq. (14): :math:`g = \bar y + s\,k^\top\alpha`,
+    :math:`\partial g/\partial q_j = -s\,\theta_j (q_j\,k^\top\alpha - k^\top\alpha_{x,j})`
+    (GPCameraModel.mean_and_jacobian); ``k`` is an N-buffer for the kernel values."""
+    se_kernel_into(cam, q, k)
+    alpha, alpha_x, theta = cam.alpha, cam.alpha_x, cam.theta
+    N, n = cam.x_train.shape
+    for o in range(alpha.shape[1]):
+        ka = 0.0  # sequential; NumPy sums pairwise and its exp differs by an ulp: ~1e-12
+        for i in range(N):
+            ka += k[i] * alpha[i, o]
+        g[o] = cam.y_mean[o] + cam.y_scale[o] * ka
+        for j in range(n):
+            if want_jac:
+                mom = 0.0
+                for i in range(N):
+                    mom += k[i] * alpha_x[o, j, i]
+                J[o, j] = cam.y_scale[o] * (-(q[j] * ka - mom) * theta[j])
+            else:
+                J[o, j] = 0.0
+
+
+@hot
+def _hermite_basis(t):
+    """The cubic Hermite basis at t and its derivatives (TabulatedGP._hermite)."""
+    return (
+        2 * t**3 - 3 * t**2 + 1,
+        t**3 - 2 * t**2 + t,
+        -2 * t**3 + 3 * t**2,
+        t**3 - t**2,
+        6 * t**2 - 6 * t,
+        3 * t**2 - 4 * t + 1,
+        -6 * t**2 + 6 * t,
+        3 * t**2 - 2 * t,
+    )
+
+
+@hot
+def gp_table_into(cam, q, want_jac, g, J):
+    """TabulatedGP.mean_and_jacobian inside the box (bicubic Hermite); False outside."""
+    low, step, nodes = cam.table_low, cam.table_step, cam.table_nodes
+    G, m = nodes.shape[0], nodes.shape[2]
+    u0, u1 = (q[0] - low[0]) / step[0], (q[1] - low[1]) / step[1]
+    if not (0.0 <= u0 <= G - 1 and 0.0 <= u1 <= G - 1):
+        return False
+    for o in range(m):
+        g[o] = 0.0
+        J[o, 0] = J[o, 1] = 0.0
+    i, j = min(max(int(math.floor(u0)), 0), G - 2), min(max(int(math.floor(u1)), 0), G - 2)
+    hx, hy = step[0], step[1]
+    bx, by = _hermite_basis(u0 - i), _hermite_basis(u1 - j)
+    for a in range(2):
+        for b in range(2):
+            h0x, h1x, d0x, d1x = bx[2 * a], bx[2 * a + 1], bx[4 + 2 * a], bx[5 + 2 * a]
+            h0y, h1y, d0y, d1y = by[2 * b], by[2 * b + 1], by[4 + 2 * b], by[5 + 2 * b]
+            for o in range(m):
+                node = nodes[i + a, j + b, o]
+                f, fx, fy, fxy = node[0], node[1], node[2], node[3]
+                g[o] += (
+                    f * (h0x * h0y)
+                    + fx * (hx * h1x * h0y)
+                    + fy * (hy * h0x * h1y)
+                    + fxy * (hx * hy * h1x * h1y)
+                )
+                if want_jac:
+                    J[o, 0] += (
+                        f * (d0x * h0y / hx)
+                        + fx * (d1x * h0y)
+                        + fy * (hy * d0x * h1y / hx)
+                        + fxy * (hy * d1x * h1y)
+                    )
+                    J[o, 1] += (
+                        f * (h0x * d0y / hy)
+                        + fx * (hx * h1x * d0y / hy)
+                        + fy * (h0x * d1y)
+                        + fxy * (hx * h1x * d1y)
+                    )
+    return True
+
+
+@hot
+def observation_model_into(cam, robot, chain_work, q, want_jac, g, J, k):
+    """The controller's camera model g_v(q) and ∂g_v/∂q (``cam.kind``): the GP, the table
+    (the exact GP outside its box), the exact camera map, or none (zeros)."""
+    kind = cam.kind
+    if kind == GP_TABLE:
+        if gp_table_into(cam, q, want_jac, g, J):
+            return
+    if kind == GP or kind == GP_TABLE:
+        gp_mean_and_jacobian_into(cam, q, want_jac, g, J, k)
+    elif kind == EXACT_CAMERA:
+        exact_camera_into(robot, chain_work, cam.distortion, q, want_jac, g, J)
+    else:
+        fill(g, 0.0)
+        for o in range(J.shape[0]):
+            fill(J[o], 0.0)
