@@ -140,14 +140,17 @@ def _compare_json(a, b, path: str, problems: list[str]) -> None:
 
 
 def _compare_trajectory(a: Path, b: Path) -> tuple[list[str], float]:
-    fa, fb = pd.read_csv(a), pd.read_csv(b)
+    labels = {c: str for c in ("alarm", "isolated")}  # text columns, compared as text
+    fa, fb = pd.read_csv(a, dtype=labels), pd.read_csv(b, dtype=labels)
     if list(fa.columns) != list(fb.columns) or len(fa) != len(fb):
         return [f"columns or rows differ: {list(fa.columns)} vs {list(fb.columns)}"], np.inf
     problems, worst = [], 0.0
     for col in fa.columns:
         x, y = fa[col].to_numpy(), fb[col].to_numpy()
         if col in ("alarm", "isolated") or x.dtype == object or y.dtype == object:
-            same = pd.Series(x).fillna("").astype(str).equals(pd.Series(y).fillna("").astype(str))
+            same = pd.Series(x, dtype=object).fillna("").astype(str).equals(
+                pd.Series(y, dtype=object).fillna("").astype(str)
+            )
             if not same:
                 problems.append(f"{col}: differs")
             continue

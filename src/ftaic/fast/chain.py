@@ -96,57 +96,65 @@ def _cross(a0, a1, a2, b0, b1, b2):
 
 
 @hot
+def _place_joint(J, B, qi):
+    """Joint i's pose in its parent at q_i: R_i = R_placement Rot(axis_i, q_i) (Rodrigues),
+    p_i = p_placement, into the body record B."""
+    ax, ay, az = J.axis[0], J.axis[1], J.axis[2]
+    s, c = math.sin(qi), math.cos(qi)
+    t = 1.0 - c
+    rot = (
+        c + t * ax * ax,
+        t * ax * ay - s * az,
+        t * ax * az + s * ay,
+        t * ay * ax + s * az,
+        c + t * ay * ay,
+        t * ay * az - s * ax,
+        t * az * ax - s * ay,
+        t * az * ay + s * ax,
+        c + t * az * az,
+    )
+    for r in range(3):
+        for col in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += J.rotation[r, k] * rot[3 * k + col]
+            B.R[r, col] = acc
+    for c3 in range(3):
+        B.p[c3] = J.translation[c3]
+
+
+@hot
 def chain_placements(chain, work, q):
-    """Each joint's pose in its parent at q: R_i = R_placement Rot(axis_i, q_i) (Rodrigues),
-    p_i = p_placement, into the bodies' R and p."""
+    """Each joint's pose in its parent at q, into the bodies' R and p."""
     for i in range(chain.n):
-        J, B = chain.joints[i], work.bodies[i]
-        ax, ay, az = J.axis[0], J.axis[1], J.axis[2]
-        s, c = math.sin(q[i]), math.cos(q[i])
-        t = 1.0 - c
-        rot = (
-            c + t * ax * ax,
-            t * ax * ay - s * az,
-            t * ax * az + s * ay,
-            t * ay * ax + s * az,
-            c + t * ay * ay,
-            t * ay * az - s * ax,
-            t * az * ax - s * ay,
-            t * az * ay + s * ax,
-            c + t * az * az,
-        )
-        for r in range(3):
-            for col in range(3):
-                acc = 0.0
-                for k in range(3):
-                    acc += J.rotation[r, k] * rot[3 * k + col]
-                B.R[r, col] = acc
-        for c3 in range(3):
-            B.p[c3] = J.translation[c3]
+        _place_joint(chain.joints[i], work.bodies[i], q[i])
+
+
+@hot
+def _compose_pose(A, B):
+    """Body B's frame in the world from its parent A's: oR = A.oR R, op = A.op + A.oR p."""
+    for r in range(3):
+        for col in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += A.oR[r, k] * B.R[k, col]
+            B.oR[r, col] = acc
+    x0, x1, x2 = _rot(A.oR, B.p[0], B.p[1], B.p[2])
+    B.op[0] = A.op[0] + x0
+    B.op[1] = A.op[1] + x1
+    B.op[2] = A.op[2] + x2
 
 
 @hot
 def _world_poses(chain, work):
     """Each joint's frame in the world (the bodies' oR, op) from the placements."""
-    for i in range(chain.n):
-        B = work.bodies[i]
-        if i == 0:
-            for r in range(3):
-                for col in range(3):
-                    B.oR[r, col] = B.R[r, col]
-                B.op[r] = B.p[r]
-            continue
-        A = work.bodies[i - 1]
-        for r in range(3):
-            for col in range(3):
-                acc = 0.0
-                for k in range(3):
-                    acc += A.oR[r, k] * B.R[k, col]
-                B.oR[r, col] = acc
-        x0, x1, x2 = _rot(A.oR, B.p[0], B.p[1], B.p[2])
-        B.op[0] = A.op[0] + x0
-        B.op[1] = A.op[1] + x1
-        B.op[2] = A.op[2] + x2
+    B = work.bodies[0]
+    for r in range(3):
+        for col in range(3):
+            B.oR[r, col] = B.R[r, col]
+        B.op[r] = B.p[r]
+    for i in range(1, chain.n):
+        _compose_pose(work.bodies[i - 1], work.bodies[i])
 
 
 @hot
@@ -179,37 +187,27 @@ def chain_end_effector_into(chain, work, q, want_jac, p, J):
 
 
 @hot
-def _forward_pass_joint(chain, work, i, dq, ddq, gravity):
+def _forward_pass_joint(J, B, w, v, al, a, dqi, ddqi):
     """Joint i's velocity v_i = X_i v_parent + S q̇ and acceleration a_i = X_i a_parent +
-    S q̈ + v_i ×m S q̇ (the body's w/v angular/linear velocity, alpha/acc acceleration)."""
-    if i == 0:
-        g = chain.gravity
-        gx, gy, gz = (g[0], g[1], g[2]) if gravity else (0.0, 0.0, 0.0)
-        w, v, al, a = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (-gx, -gy, -gz)
-    else:
-        P = work.bodies[i - 1]
-        w = (P.w[0], P.w[1], P.w[2])
-        v = (P.v[0], P.v[1], P.v[2])
-        al = (P.alpha[0], P.alpha[1], P.alpha[2])
-        a = (P.acc[0], P.acc[1], P.acc[2])
-    B, ax = work.bodies[i], chain.joints[i].axis
+    S q̈ + v_i ×m S q̇ (the body's w/v angular/linear velocity, alpha/acc acceleration), from
+    the parent's motion (w, v, al, a)."""
     px, py, pz = B.p[0], B.p[1], B.p[2]
-    ax, ay, az = ax[0], ax[1], ax[2]
+    ax, ay, az = J.axis[0], J.axis[1], J.axis[2]
     t0, t1, t2 = _cross(w[0], w[1], w[2], px, py, pz)
     _rot_t_into(B.R, w[0], w[1], w[2], B.w)
     _rot_t_into(B.R, v[0] + t0, v[1] + t1, v[2] + t2, B.v)
     wp0, wp1, wp2 = B.w[0], B.w[1], B.w[2]  # R_iᵀ ω_parent
-    B.w[0] += ax * dq[i]
-    B.w[1] += ay * dq[i]
-    B.w[2] += az * dq[i]
+    B.w[0] += ax * dqi
+    B.w[1] += ay * dqi
+    B.w[2] += az * dqi
     t0, t1, t2 = _cross(al[0], al[1], al[2], px, py, pz)
     _rot_t_into(B.R, al[0], al[1], al[2], B.alpha)
     _rot_t_into(B.R, a[0] + t0, a[1] + t1, a[2] + t2, B.acc)
-    s0, s1, s2 = ax * dq[i], ay * dq[i], az * dq[i]
+    s0, s1, s2 = ax * dqi, ay * dqi, az * dqi
     c0, c1, c2 = _cross(wp0, wp1, wp2, s0, s1, s2)
-    B.alpha[0] += ax * ddq[i] + c0
-    B.alpha[1] += ay * ddq[i] + c1
-    B.alpha[2] += az * ddq[i] + c2
+    B.alpha[0] += ax * ddqi + c0
+    B.alpha[1] += ay * ddqi + c1
+    B.alpha[2] += az * ddqi + c2
     c0, c1, c2 = _cross(B.v[0], B.v[1], B.v[2], s0, s1, s2)
     B.acc[0] += c0
     B.acc[1] += c1
@@ -217,9 +215,19 @@ def _forward_pass_joint(chain, work, i, dq, ddq, gravity):
 
 
 @hot
-def _body_force_joint(chain, work, i):
+def _motion(B):
+    """A body's spatial velocity and acceleration as 3-tuples (w, v, alpha, acc)."""
+    return (
+        (B.w[0], B.w[1], B.w[2]),
+        (B.v[0], B.v[1], B.v[2]),
+        (B.alpha[0], B.alpha[1], B.alpha[2]),
+        (B.acc[0], B.acc[1], B.acc[2]),
+    )
+
+
+@hot
+def _body_force_joint(J, B):
     """f_i = I a_i + v_i ×* I v_i with I v = [m (v − c × ω), I_c ω + c × lin]."""
-    J, B = chain.joints[i], work.bodies[i]
     mass, In = J.mass, J.inertia
     cx, cy, cz = J.com[0], J.com[1], J.com[2]
     fi = (0.0, 0.0, 0.0)
@@ -250,33 +258,44 @@ def _body_force_joint(chain, work, i):
 
 
 @hot
-def _backward_pass(chain, work, ddq, tau):
-    """τ_i = Sᵀ f_i (+ armature q̈_i), then f_parent += X_iᵀ f_i: (R f, R n + p × R f)."""
-    for i in range(chain.n - 1, -1, -1):
-        J, B = chain.joints[i], work.bodies[i]
-        ax, nt = J.axis, B.torque
-        tau[i] = ax[0] * nt[0] + ax[1] * nt[1] + ax[2] * nt[2]
-        tau[i] += J.armature * ddq[i]
-        if i > 0:
-            P = work.bodies[i - 1]
-            f0, f1, f2 = _rot(B.R, B.force[0], B.force[1], B.force[2])
-            n0, n1, n2 = _rot(B.R, nt[0], nt[1], nt[2])
-            x0, x1, x2 = _cross(B.p[0], B.p[1], B.p[2], f0, f1, f2)
-            P.force[0] += f0
-            P.force[1] += f1
-            P.force[2] += f2
-            P.torque[0] += n0 + x0
-            P.torque[1] += n1 + x1
-            P.torque[2] += n2 + x2
+def _joint_torque(J, B, ddqi):
+    """τ_i = Sᵀ f_i (+ armature q̈_i)."""
+    nt = B.torque
+    return J.axis[0] * nt[0] + J.axis[1] * nt[1] + J.axis[2] * nt[2] + J.armature * ddqi
+
+
+@hot
+def _force_to_parent(B, P):
+    """f_parent += X_iᵀ f_i: (R f, R n + p × R f)."""
+    f0, f1, f2 = _rot(B.R, B.force[0], B.force[1], B.force[2])
+    n0, n1, n2 = _rot(B.R, B.torque[0], B.torque[1], B.torque[2])
+    x0, x1, x2 = _cross(B.p[0], B.p[1], B.p[2], f0, f1, f2)
+    P.force[0] += f0
+    P.force[1] += f1
+    P.force[2] += f2
+    P.torque[0] += n0 + x0
+    P.torque[1] += n1 + x1
+    P.torque[2] += n2 + x2
 
 
 @hot
 def _rnea_placed(chain, work, dq, ddq, gravity, tau):
-    """RNEA on the placements already in the work space (:func:`chain_placements`)."""
+    """RNEA on the placements already in the work space (:func:`chain_placements`): the
+    forward pass (base at rest, accelerating at −g if ``gravity``), then the backward pass."""
+    g = chain.gravity
+    zero = (0.0, 0.0, 0.0)
+    base = (-g[0], -g[1], -g[2]) if gravity else zero
+    w, v, al, a = zero, zero, zero, base
     for i in range(chain.n):
-        _forward_pass_joint(chain, work, i, dq, ddq, gravity)
-        _body_force_joint(chain, work, i)
-    _backward_pass(chain, work, ddq, tau)
+        J, B = chain.joints[i], work.bodies[i]
+        _forward_pass_joint(J, B, w, v, al, a, dq[i], ddq[i])
+        _body_force_joint(J, B)
+        w, v, al, a = _motion(B)
+    for i in range(chain.n - 1, -1, -1):
+        J, B = chain.joints[i], work.bodies[i]
+        tau[i] = _joint_torque(J, B, ddq[i])
+        if i > 0:
+            _force_to_parent(B, work.bodies[i - 1])
 
 
 @hot
