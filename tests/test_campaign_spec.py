@@ -40,6 +40,7 @@ VARIANTS = [
     "uaic_dyn",
     "uaic_dyn_norec",
     "uaic_dyn_rl",
+    "uaic_dyn_seq",
     "ukf_nis",
     "ukf_nis_norec",
 ]
@@ -96,6 +97,10 @@ def test_paper_mc_variants_are_what_their_names_say(paper: Campaign):
         dyn = name.startswith("uaic_dyn")
         assert s[name].controller.prediction == ("dynamics" if dyn else "constant_velocity")
         assert s[name].fdi.run_level == ("max" if name.endswith("_rl") else "none")
+        assert s[name].fdi.detector == "per_step"
+    seq = s["uaic_dyn_seq"]
+    assert seq.fdi.detector == "sequential" and seq.controller.prediction == "dynamics"
+    assert seq.fdi.moments == "static"
     assert paper.variant("aic_static").title == "AIC + static εᵀPε threshold"
 
 
@@ -510,3 +515,34 @@ def test_panda_mc_loads_and_draws_goals_inside_the_gp_box():
     for i in range(0, 200, 7):
         for _, q in sample_trial(panda, i).targets:
             assert np.all(low < np.asarray(q)) and np.all(np.asarray(q) < high)
+
+
+def test_the_out_of_distribution_campaign_is_paper_mc_drawn_otherwise(paper: Campaign):
+    """paper_mc_ood.toml: another seed, a wider goal box, faster goal changes, more blocks,
+    its variants calibrated on paper_mc's calibration trials (docs/campaigns.md)."""
+    ood = load_campaign(PAPER_MC.parent / "paper_mc_ood.toml")
+    assert ood.calibration_source.name == "paper_mc" and paper.calibration_source is paper
+    assert ood.seed != paper.seed
+    assert ood.targets.high[0] > paper.targets.high[0] and ood.targets.low[0] < paper.targets.low[0]
+    assert ood.targets.min_gap < paper.targets.min_gap
+    assert ood.targets.changes[1] > paper.targets.changes[1]
+    assert ood.disturbances.block_probability > paper.disturbances.block_probability
+    for v in ood.variants:
+        assert ood.variant_data(v.name)["fdi"] == paper.variant_data(v.name)["fdi"]
+        assert ood.variant_data(v.name)["controller"] == paper.variant_data(v.name)["controller"]
+
+
+def test_a_calibration_campaign_must_hold_every_variant(tmp_path):
+    text = (PAPER_MC.parent / "paper_mc_ood.toml").read_text()
+    text = text.replace('name = "uaic_dyn"\n', 'name = "uaic_dyn_other"\n', 1)
+    base = (PAPER_MC.parent / "../scenarios/paper_healthy.toml").resolve()
+    text = text.replace('base = "../scenarios/paper_healthy.toml"', f'base = "{base}"')
+    text = text.replace('calibration_campaign = "paper_mc.toml"',
+                        f'calibration_campaign = "{PAPER_MC.resolve()}"')
+    path = tmp_path / "ood.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match="calibration_campaign: .* no variant 'uaic_dyn_other'"):
+        load_campaign(path)
+    path.write_text(text.replace(str(PAPER_MC.resolve()), "missing.toml"))
+    with pytest.raises(ConfigError, match="calibration_campaign: got 'missing.toml'"):
+        load_campaign(path)

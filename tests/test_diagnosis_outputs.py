@@ -28,6 +28,7 @@ N = 2  # joints of the planar arm
 FDI_COLUMNS = ["d2", "d2_threshold", "alarm", "isolated", "d2_p", "d2_v"]
 FDI_THRESHOLDS = ["d2_p_threshold", "d2_v_threshold"]
 READINGS = ["y_q1", "y_q2", "y_dq1", "y_dq2", "y_v1", "y_v2"]
+STATISTICS = ["stat", "stat_p", "stat_v"]
 
 #: 1.2 s, goal change at 0.6 s; an encoder freeze at 0.7 s (isolated), a dropout of encoder 2
 #: and a camera at 100 Hz (readings missing); α = 0.1 as tests/test_fast_path.py's FDI runs
@@ -72,7 +73,18 @@ PATHS = ["reference", "fast"]
 @pytest.mark.parametrize("path", PATHS)
 def test_earlier_columns_keep_their_order_and_the_readings_are_appended(runs, path):
     frame = runs[path].to_frame()
-    assert list(frame.columns) == SPEC_COLUMNS + FDI_COLUMNS + FDI_THRESHOLDS + READINGS
+    assert list(frame.columns) == (
+        SPEC_COLUMNS + FDI_COLUMNS + FDI_THRESHOLDS + READINGS + STATISTICS
+    )
+
+
+@pytest.mark.parametrize("path", PATHS)
+def test_the_statistics_are_d2_over_the_threshold_for_the_per_step_test(runs, path):
+    """At level 1 the per-step test's normalised statistic is d²/(n_r/α) = d2/d2_threshold."""
+    frame = runs[path].to_frame()
+    for stat, d2, threshold in (("stat", "d2", "d2_threshold"), ("stat_p", "d2_p", "d2_p_threshold"),
+                                ("stat_v", "d2_v", "d2_v_threshold")):  # fmt: skip
+        np.testing.assert_allclose(frame[stat], frame[d2] / frame[threshold], rtol=1e-12)
 
 
 @pytest.mark.parametrize("path", PATHS)

@@ -34,7 +34,8 @@ CHOICES = {"prediction": V.PREDICTIONS, "belief_start": V.BELIEF_STARTS,
            "recovery": V.RECOVERIES, "method": V.DETECTION_METHODS,
            "threshold_form": V.THRESHOLD_FORMS, "i_clamp": ("symmetric", "upper"),
            "kind": ("constant", "gravity"),
-           "visual_prediction": get_args(V.VisualPrediction)}  # fmt: skip
+           "visual_prediction": get_args(V.VisualPrediction),
+           "detector": get_args(V.DetectorName)}  # fmt: skip
 
 
 @cache

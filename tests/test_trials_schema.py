@@ -76,7 +76,7 @@ def test_every_declared_column_is_one_trial_py_builds_in_the_declared_order(tiny
     _, rows = tiny
     first_seen = list(dict.fromkeys(k for row in rows for k in row))
     lead = ["trial", "variant"]
-    appended = [c.name for c in COLUMNS if c.group == columns.ISOLATIONS]
+    appended = [c.name for c in COLUMNS if c.group in columns.APPENDED]
     built = [k for k in first_seen if k not in lead and k not in appended]
     assert lead + built + [k for k in first_seen if k in appended] == list(NAMES)
     assert {r["status"] for r in rows} == {"ok"}

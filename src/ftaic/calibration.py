@@ -16,6 +16,7 @@ campaign's pooled as they come (its trials' goals differ, so only static moments
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -42,10 +43,12 @@ from ftaic.diagnosis.calibration import (
 )
 from ftaic.diagnosis.fdi import Calibration
 from ftaic.diagnosis.moments import MomentAccumulator
+from ftaic.diagnosis.sequential import scales_from_maxima
 from ftaic.errors import ConfigError
 from ftaic.sim.build import RunSetup, build_run
 from ftaic.sim.dispatch import run
 from ftaic.sim.result import SimulationResult
+from ftaic.vocabulary import TESTS
 
 Progress = Callable[[int, int], None]
 BATCH = 100  # a scenario's healthy runs per batch
@@ -97,10 +100,38 @@ def _monitor_batch(args) -> dict[str, MomentAccumulator]:  # noqa: ANN001
 
 
 def _test_batch(args) -> dict[str, list[float]]:  # noqa: ANN001
-    scenario, seeds, moments, reference, threads = args
-    setup = build_run(scenario, free_energy=False).with_calibration(Calibration(moments))
+    scenario, seeds, tested, reference, threads = args
+    moments, scales = tested if isinstance(tested, tuple) else (tested, {})
+    cal = Calibration(moments, scales=scales)
+    setup = build_run(scenario, free_energy=False).with_calibration(cal)
     r = run(setup, seeds, fdi_mode="test", record=(), reference=reference, workers=threads)
     return run_maxima([r], list(moments))
+
+
+def _sequential_batch(args) -> np.ndarray:  # noqa: ANN001
+    """The sequential test's per-run maxima of each raw statistic (B, 3, L + 1, D) of a
+    batch tested with unit scales."""
+    scenario, seeds, moments, reference, threads = args
+    setup = build_run(scenario, free_energy=False)
+    setup = setup.with_calibration(Calibration(moments, scales=unit_scales(setup, moments)))
+    r = run(setup, seeds, fdi_mode="test", record=(), reference=reference, workers=threads)
+    assert r.detector is not None and r.detector.sequential_max is not None
+    return r.detector.sequential_max
+
+
+def unit_scales(setup: RunSetup, moments: dict) -> dict[str, np.ndarray]:  # noqa: ANN001
+    """Scales of 1 for every test: its statistics as they are (calibration's first pass)."""
+    L = len(setup.scenario.fdi.sequential.drifts)
+    return {name: np.ones((L + 1, m.mean.shape[-1])) for name, m in moments.items()}
+
+
+def scales_of(maxima: np.ndarray, moments: dict, quantile: float) -> dict[str, np.ndarray]:  # noqa: ANN001
+    """Per test (L + 1, d) the ``quantile`` of the per-run maxima (runs, 3, L + 1, D)."""
+    out = {}
+    for name, m in moments.items():
+        t, d = TESTS.index(name), m.mean.shape[-1]
+        out[name] = scales_from_maxima(maxima[:, t, :, :d], quantile)
+    return out
 
 
 def _merge(parts: list[dict[str, MomentAccumulator]]) -> dict[str, MomentAccumulator]:
@@ -157,27 +188,44 @@ def calibrate(
     threshold_runs = f.threshold_runs if threshold_runs is None else threshold_runs
     if runs < 10:
         raise ConfigError(f"--runs: got {runs}; expected at least 10 healthy runs (100+ advised)")
+    if f.detector == "sequential" and threshold_runs < 10:
+        raise ConfigError(
+            f"--threshold-runs: got {threshold_runs}; the sequential test's level is the largest "
+            "statistic of its threshold runs: give at least 10 (200 advised)"
+        )
     workers = min(2, os.cpu_count() or 1) if workers is None else workers
     procs, threads = (workers, 1) if reference else (1, workers)
-    total = runs + threshold_runs
+    sequential = f.detector == "sequential"
+    total = runs * (2 if sequential else 1) + threshold_runs
     seeds = calibration_seeds(MOMENTS_KEY, runs)
     jobs = [(healthy, seeds[i : i + BATCH], reference, threads) for i in range(0, runs, BATCH)]
     parts, done = _map(_monitor_batch, jobs, procs, progress, 0, total)
     moments = {name: acc.moments(f.moments) for name, acc in _merge(parts).items()}
+    scales: dict[str, np.ndarray] = {}
+    if sequential:
+        seq_jobs = [(healthy, seeds[i : i + BATCH], moments, reference, threads)
+                    for i in range(0, runs, BATCH)]  # fmt: skip
+        outs, done = _map(_sequential_batch, seq_jobs, procs, progress, done, total)
+        scales = scales_of(np.concatenate(outs), moments, f.sequential.scale_quantile)
     maxima: dict[str, np.ndarray] = {}
     if threshold_runs > 0:
         seeds = calibration_seeds(THRESHOLD_KEY, threshold_runs)
-        test_jobs = [(healthy, seeds[i : i + BATCH], moments, reference, threads)
+        tested = (moments, scales) if sequential else moments
+        test_jobs = [(healthy, seeds[i : i + BATCH], tested, reference, threads)
                      for i in range(0, threshold_runs, BATCH)]  # fmt: skip
         outs, done = _map(_test_batch, test_jobs, procs, progress, done, total)
         for name in outs[0]:
-            maxima[name] = np.concatenate([o[name] for o in outs]) / f.alpha
+            maxima[name] = np.concatenate([o[name] for o in outs]) / (1.0 if sequential else f.alpha)
     tests = [t for t in f.tests if t in maxima]
     union = np.max(np.stack([maxima[t] for t in tests]), axis=0) if tests else np.zeros(0)
     levels: dict[str, float] = {t: float(maxima[t].max()) for t in tests}
-    cal = Calibration(moments, levels, float(union.max()) if union.size else 1.0)
+    level = float(union.max()) if union.size else 1.0
+    if sequential:  # the union level of the CUSUMs, none of the per-step test's
+        cal = Calibration(moments, {}, 1.0, scales, level)
+    else:
+        cal = Calibration(moments, levels, level)
     meta = {"scenario": scenario.name, "key": calibration_key(scenario), "runs": runs,
-            "threshold_runs": threshold_runs, "moments": f.moments,
+            "threshold_runs": threshold_runs, "moments": f.moments, "detector": f.detector,
             "union_run_max": union.tolist(), "format": FORMAT_VERSION}  # fmt: skip
     return cal, meta
 
@@ -225,7 +273,10 @@ class VariantCalibration:
 
 
 def variant_calibration_key(campaign: Campaign, variant: Variant) -> str:
-    """Variants with the same key share a calibration: the scenario minus fdi.recovery."""
+    """Variants with the same key share a calibration: the scenario minus fdi.recovery, of
+    the campaign that calibrates it (:attr:`Campaign.calibration_source`)."""
+    campaign = campaign.calibration_source
+    variant = campaign.variant(variant.name)
     data = campaign.variant_data(variant.name)
     fdi = dict(data.get("fdi", {}))
     fdi.pop("recovery", None)
@@ -237,6 +288,7 @@ def variant_calibration_key(campaign: Campaign, variant: Variant) -> str:
         "duration": campaign.run_duration,
         "targets": campaign.targets.model_dump(),
         "disturbances": campaign.disturbances.model_dump(),
+        "format": FORMAT_VERSION,
     }
     text = json.dumps(payload, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -257,9 +309,14 @@ def _spe_max(residual: np.ndarray, n: int) -> np.ndarray:
 
 
 def _trial_runs(campaign, variant, base, indices, fdi_mode, reference, progress, done):  # noqa: ANN001
-    """The variant's calibration trials ``indices`` one at a time (a generator of results)."""
+    """The variant's calibration trials ``indices`` one at a time (a generator of results);
+    the sequential test's without their disturbances (docs/fdi.md#the-sequential-test)."""
+    undisturbed = base.scenario.fdi.detector == "sequential"
     for count, j in enumerate(indices, 1):
-        setup = base.for_scenario(trial_scenario(campaign, variant, calibration_trial(campaign, j)))
+        trial = calibration_trial(campaign, j)
+        if undisturbed:
+            trial = dataclasses.replace(trial, disturbances=())
+        setup = base.for_scenario(trial_scenario(campaign, variant, trial))
         seeds = [setup.scenario.simulation.seed]
         yield run(setup, seeds, fdi_mode=fdi_mode, record=(), reference=reference, workers=1)
         if progress:
@@ -276,8 +333,10 @@ def calibrate_variant(
     """Run the variant's healthy calibration trials, one at a time, on either path."""
     f = base.scenario.fdi
     runs = f.calibration_runs
-    extra_runs = f.threshold_runs if (f.method == "chebyshev" and f.run_level == "max") else 0
-    total = runs + extra_runs
+    sequential = f.method == "chebyshev" and f.detector == "sequential"
+    run_level = f.method == "chebyshev" and (f.run_level == "max" or sequential)
+    extra_runs = f.threshold_runs if run_level else 0
+    total = runs * (2 if sequential else 1) + extra_runs
     report = (lambda done, _: progress(done, total)) if progress else None
     spe, acc = np.zeros(3), dict[str, MomentAccumulator]()
     for r in _trial_runs(campaign, variant, base, range(runs), "monitor", reference, report, 0):
@@ -291,13 +350,25 @@ def calibrate_variant(
         return VariantCalibration(None, thresholds)  # type: ignore[arg-type]
     moments = {n: a.moments(f.moments) for n, a in acc.items() if not f.tests or n in f.tests}
     cal = Calibration(moments=moments)
+    done = runs
+    if sequential:  # the calibration trials again, tested: each statistic's scale
+        tested = base.with_calibration(Calibration(moments, scales=unit_scales(base, moments)))
+        trials = _trial_runs(campaign, variant, tested, range(runs), "test", reference, report,
+                             done)  # fmt: skip
+        run_max = np.concatenate([r.detector.sequential_max for r in trials])
+        cal = Calibration(moments, scales=scales_of(run_max, moments, f.sequential.scale_quantile))
+        done += runs
     if extra_runs:
         tested = base.with_calibration(cal)
         indices = range(THRESHOLD_OFFSET, THRESHOLD_OFFSET + extra_runs)
-        trials = _trial_runs(campaign, variant, tested, indices, "test", reference, report, runs)
+        trials = _trial_runs(campaign, variant, tested, indices, "test", reference, report, done)
         maxima = run_maxima(trials, list(moments))
-        levels = {name: max(v) / f.alpha for name, v in maxima.items()}
-        cal = Calibration(moments, levels, max(max(v) for v in maxima.values()) / f.alpha)
+        level = max(max(v) for v in maxima.values())
+        if sequential:
+            cal = Calibration(moments, {}, 1.0, cal.scales, level)
+        else:
+            levels = {name: max(v) / f.alpha for name, v in maxima.items()}
+            cal = Calibration(moments, levels, level / f.alpha)
     return VariantCalibration(cal, thresholds)  # type: ignore[arg-type]
 
 
@@ -321,5 +392,6 @@ def to_jsonable(vc: VariantCalibration) -> dict[str, Any]:
         "static_thresholds": vc.static_thresholds,
         "levels": None if cal is None else cal.levels,
         "union_level": None if cal is None else cal.union_level,
+        "sequential_level": None if cal is None or not cal.scales else cal.sequential_level,
         "runs": None if cal is None else {k: m.runs for k, m in cal.moments.items()},
     }

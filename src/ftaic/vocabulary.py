@@ -40,6 +40,8 @@ IntegralClamp = Literal["symmetric", "upper"]
 #: controller.action_prior.kind (ActionPriorKind without "none")
 ActionPriorOption = Literal["constant", "gravity"]
 RunLevel = Literal["none", "max"]
+#: fdi.detector: the paper's per-step test, or the CUSUMs of docs/fdi.md#the-sequential-test
+DetectorName = Literal["per_step", "sequential"]
 #: fdi.visual.prediction: F_v's prediction x̂ (docs/fdi.md#f_vs-velocity-belief)
 VisualPrediction = Literal["controller", "dynamics"]
 DisturbanceKind = Literal["block"]

@@ -170,6 +170,9 @@ DETECTOR_ONLY = (
 )
 #: columns appended after the table was first declared (each later group goes at the end)
 ISOLATIONS = "Isolations of the fault (fault trials; appended columns)"
+FAULT_SIZE = "Size of the fault (fault trials; appended columns)"
+#: groups of columns appended after the table's first version (trial.py builds them earlier)
+APPENDED = (ISOLATIONS, FAULT_SIZE)
 
 
 def _c(
@@ -323,6 +326,23 @@ COLUMNS: tuple[Column, ...] = (
         "the fault was isolated more than once (n_isolations > 1: a cascade of isolations, or "
         "a fault of several channels isolated one by one)",
         ISOLATIONS,
+    ),
+    _c(
+        "fault_size_sigma",
+        FLOAT,
+        "σ",
+        "the fault's size in σ of its channel (bias |b|/σ, noise added σ/σ, gain |g − 1|·|signal "
+        "at onset|/σ, drift rate·duration/σ, freeze its excursion; null: a dropout or a camera "
+        "freeze), docs/campaigns.md#detection-by-fault-size",
+        FAULT_SIZE,
+    ),
+    _c(
+        "delay_4sigma_s",
+        FLOAT,
+        "s",
+        "detection delay from the first step the fault's deviation reaches 4σ (a step fault: "
+        "its onset; a drift: when rate·t does); negative: detected before",
+        FAULT_SIZE,
     ),
 )
 NAMES: tuple[str, ...] = tuple(c.name for c in COLUMNS)

@@ -50,9 +50,12 @@ def campaign_hash(campaign: Campaign) -> str:
 
 
 def _calibrate_job(campaign: Campaign, name: str) -> VariantCalibration:
-    variant = campaign.variant(name)
-    base = variant_setup(campaign, variant, None)
-    return calibrate_variant(campaign, variant, base)
+    """The variant's calibration, on the calibration trials of the campaign that calibrates
+    it (its own, or ``calibration_campaign``'s variant of the same name)."""
+    source = campaign.calibration_source
+    variant = source.variant(name)
+    base = variant_setup(source, variant, None)
+    return calibrate_variant(source, variant, base)
 
 
 def _setups(campaign: Campaign, calibrations: dict[str, VariantCalibration | None]) -> dict:

@@ -116,6 +116,7 @@ class Campaign(CampaignFile):
     _base_scenario: Scenario | None = PrivateAttr(default=None)
     _variant_data: dict[str, dict[str, Any]] = PrivateAttr(default_factory=dict)
     _variant_scenarios: dict[str, Scenario] = PrivateAttr(default_factory=dict)
+    _calibration_source: Campaign | None = PrivateAttr(default=None)
 
     # -- derived values ----------------------------------------------------------------
     @property
@@ -186,6 +187,13 @@ class Campaign(CampaignFile):
         self.variant(name)
         return self._variant_scenarios[name]
 
+    @property
+    def calibration_source(self) -> Campaign:
+        """The campaign whose calibration trials calibrate this one's variants: the file
+        of ``calibration_campaign``, else this campaign."""
+        source = getattr(self, "_calibration_source", None)  # absent: pickled by an older version
+        return self if source is None else source
+
     def with_trials(self, count: int) -> Campaign:
         """The same campaign with ``trials.count = count`` (the ``--trials`` option)."""
         if isinstance(count, bool) or not isinstance(count, int) or count < 1:
@@ -233,7 +241,31 @@ def campaign_from_dict(
     c._base_scenario = base
     _check_campaign(c, source)
     _check_variants(c, source)
+    if c.calibration_campaign is not None:
+        c._calibration_source = _calibration_campaign(c, Path(base_dir), source)
     return c
+
+
+def _calibration_campaign(c: Campaign, base_dir: Path, source: str) -> Campaign:
+    """The campaign of ``calibration_campaign``, loaded; it must hold every variant."""
+    path = base_dir / str(c.calibration_campaign)
+    if not path.is_file():
+        raise ConfigError(
+            f"{source}: calibration_campaign: got {c.calibration_campaign!r}; no campaign file "
+            f"at {path}: give the path of an existing campaign, relative to this file"
+        )
+    other = load_campaign(path)
+    if other.calibration_campaign is not None:
+        raise ConfigError(f"{source}: calibration_campaign: {path} has a calibration_campaign of "
+                          "its own; give the campaign that calibrates on its own trials")  # fmt: skip
+    names = {v.name for v in other.variants}
+    for v in c.variants:
+        if v.name not in names:
+            raise ConfigError(
+                f"{source}: calibration_campaign: {path} has no variant {v.name!r}; every "
+                f"variant must be there (it has {', '.join(sorted(names))})"
+            )
+    return other
 
 
 def _read_toml(path: Path) -> dict[str, Any]:

@@ -33,6 +33,7 @@ from ftaic.campaign.columns import ALPHAS, alpha_column
 from ftaic.campaign.sampling import Trial, sample_trial, trial_scenario
 from ftaic.campaign.spec import Campaign, Variant
 from ftaic.diagnosis.evaluation import first_diagnosis, isolation_correct, observable_step
+from ftaic.diagnosis.fault_size import fault_size_sigma, four_sigma_step
 from ftaic.sim.build import RunSetup
 from ftaic.sim.dispatch import run
 from ftaic.vocabulary import SENSORS as SENSOR_NAMES
@@ -40,7 +41,7 @@ from ftaic.vocabulary import WHOLE_SENSOR
 
 #: an alarm up to this long after a fault ends still counts as its detection
 DETECTION_GRACE_S = 0.2
-RECORD = ("q", "dq", "mu_q", "u", "y_q", "y_dq")
+RECORD = ("q", "dq", "mu_q", "u", "y_q", "y_dq", "y_v")
 
 
 def alpha_key(a: float) -> str:
@@ -115,7 +116,8 @@ def _detector_only(setup: RunSetup, sweep: list[float]) -> dict[str, Any]:
     }
     for a, c in zip(ALPHAS, summary.sweep_counts()[0], strict=True):
         out[alpha_column("fa_step_test", a)] = float(c) / tested if tested else np.nan
-    if setup.scenario.fdi.run_level == "none":  # the alarm level is 1: ratio = d²/(n_r/α)
+    per_step = setup.scenario.fdi.detector == "per_step"
+    if per_step and setup.scenario.fdi.run_level == "none":  # level 1: ratio = d²/(n_r/α)
         # any alarm in the run at α' ⇔ its largest normalised statistic exceeds α/α'
         for a, level in zip(ALPHAS, sweep, strict=True):
             out[alpha_column("fa_run_test", a)] = bool(float(summary.max_ratio()[0]) > level)
@@ -175,6 +177,9 @@ def _metrics(campaign: Campaign, variant: Variant, setup: RunSetup, trial: Trial
         )
         out["isolation_delay_s"] = np.nan if iso is None else (iso[0] - k0) * dt
         out.update(fault_isolations(events, n_events, k0))
+        out["fault_size_sigma"] = fault_size_sigma(r, s, 0)
+        k4 = four_sigma_step(r, s, 0)
+        out["delay_4sigma_s"] = (first_post - k4) * dt if detected and k4 is not None else np.nan
     if trial.healthy and fdi_on and variant.kind == "scenario" and s.fdi.method == "chebyshev":
         out.update(_detector_only(setup, sweep))
     out["events"] = n_events

@@ -306,6 +306,13 @@ class CampaignFile(Section):
     variants: Annotated[list[Variant], Field(min_length=1)] = Field(
         description="the set-ups run on every trial (at least one)"
     )
+    calibration_campaign: str | None = Field(
+        default=None,
+        description="a campaign file (relative to this one) whose calibration trials calibrate "
+        "this campaign's variants, each by the variant of the same name there: an "
+        "out-of-distribution test (docs/campaigns.md#out-of-distribution); omitted: this "
+        "campaign's own",
+    )
 
 
 #: the campaign's error messages (ftaic.config.messages)

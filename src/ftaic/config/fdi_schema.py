@@ -11,6 +11,7 @@ from ftaic.config.fields import NonNegFloat, PositiveFloat, Section
 from ftaic.vocabulary import (
     TESTS,
     DetectionMethod,
+    DetectorName,
     MomentKind,
     RecoveryName,
     RunLevel,
@@ -44,6 +45,24 @@ class VisualEstimator(Section):
         "constant_velocity F_v's velocity belief never moves, neither the camera nor the prior "
         "reach it) or dynamics (the robot model with the applied torque: the velocity belief "
         "follows the arm)",
+    )
+
+
+class SequentialTest(Section):
+    """The CUSUMs of ``detector = "sequential"`` (docs/fdi.md#the-sequential-test)."""
+
+    drifts: Annotated[list[PositiveFloat], Field(min_length=1, max_length=4)] = Field(
+        default_factory=lambda: [0.5, 2.0],
+        description="drifts ν of the two-sided mean CUSUMs on each channel's z-score, "
+        "g⁺ = max(0, g⁺ + z − ν); each is tuned to a mean shift of 2ν σ",
+    )
+    variance_ratio: Annotated[float, Field(gt=1)] = Field(
+        default=2.0, description="λ of each channel's variance CUSUM (σ → λσ)"
+    )
+    scale_quantile: Annotated[float, Field(gt=0, lt=1)] = Field(
+        default=0.95,
+        description="each statistic's scale: this quantile of its per-run maxima over the "
+        "calibration runs",
     )
 
 
@@ -88,6 +107,15 @@ class FDI(Section):
         default="chebyshev",
         description="chebyshev (the paper's test) or static_spe (the earlier work's threshold "
         "ψ_s on ε_sᵀ ε_s per sensor)",
+    )
+    detector: DetectorName = Field(
+        default="per_step",
+        description="per_step: the paper's test on each step's d²; sequential: CUSUMs on "
+        "each channel's whitened residual, thresholded for a per-run false-alarm rate "
+        "≤ 1/(threshold_runs + 1) (docs/fdi.md#the-sequential-test)",
+    )
+    sequential: SequentialTest = Field(
+        default_factory=SequentialTest, description="the sequential test's CUSUMs"
     )
     tests: list[TestName] = Field(
         default_factory=lambda: list(_ALL_TESTS),

@@ -35,7 +35,7 @@ from ftaic.scenario import Scenario
 
 CALIBRATION_ENTROPY = 20_210_604  # fixed: calibration never shares a stream with a run
 MOMENTS_KEY, THRESHOLD_KEY = 1, 2
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: the sequential test's scales and level
 
 
 #: ``[fdi]`` fields that change what a calibration stores (its moments, levels, union level)
@@ -49,6 +49,10 @@ KEY_FDI_FIELDS: dict[str, str] = {
     "prior": "F_p's and F_v's prior precision, so their residuals",
     "proprioceptive": "F_p's sensor precisions, so its residuals",
     "visual": "F_v's camera precision, so its residuals",
+    "detector": "the levels are of the per-step test's d²/n_r or of the sequential test's "
+    "CUSUMs, whose scales only a sequential calibration stores",
+    "sequential": "the CUSUMs' drifts, variance ratio and scale quantile make the scales and "
+    "the sequential level",
 }
 #: ``[fdi]`` fields that do not, and why
 NOT_KEY_FDI_FIELDS: dict[str, str] = {
@@ -113,10 +117,13 @@ def save_calibration(cal: Calibration, meta: dict, path: Path) -> None:
     for name, m in cal.moments.items():
         arrays[f"{name}__mean"] = m.mean
         arrays[f"{name}__cov"] = m.cov
+    for name, scale in cal.scales.items():
+        arrays[f"{name}__scales"] = np.asarray(scale, dtype=float)
     meta = dict(
         meta,
         levels=cal.levels,
         union_level=cal.union_level,
+        sequential_level=cal.sequential_level,
         kinds={n: m.kind for n, m in cal.moments.items()},
         runs_by_test={n: m.runs for n, m in cal.moments.items()},
     )
@@ -137,6 +144,8 @@ def load_calibration(path: str | Path) -> tuple[Calibration, dict]:
                 )
                 for name, kind in meta["kinds"].items()
             }
+            scales = {name: np.array(data[f"{name}__scales"]) for name in meta["kinds"]
+                      if f"{name}__scales" in data}  # fmt: skip
     except FileNotFoundError:
         raise ConfigError(
             f"{path}: no such calibration file; run `ftaic calibrate` first"
@@ -145,7 +154,8 @@ def load_calibration(path: str | Path) -> tuple[Calibration, dict]:
         raise ConfigError(
             f"{path}: not a calibration file written by `ftaic calibrate` ({exc})"
         ) from None
-    return Calibration(moments, meta["levels"], meta["union_level"]), meta
+    level = float(meta.get("sequential_level", 1.0))
+    return Calibration(moments, meta["levels"], meta["union_level"], scales, level), meta
 
 
 def cached_calibration_path(s: Scenario) -> Path:

@@ -26,6 +26,7 @@ from ftaic.diagnosis.dropout import (
 from ftaic.diagnosis.isolation import NONE, WHOLE_SENSOR, IsolationSettings, decide_by_test
 from ftaic.diagnosis.moments import ResidualMoments
 from ftaic.diagnosis.residual_test import ResidualTest, TestOutcome
+from ftaic.diagnosis.sequential import new_cusums, reset_cusums, sequential_test_step
 from ftaic.errors import NotCalibratedError
 from ftaic.inference.estimator import BeliefEstimator, EstimatorSettings
 from ftaic.inference.precision import SensoryPrecision
@@ -59,22 +60,32 @@ class FDISettings:
     visual_prediction: str = "controller"  # "controller" | "dynamics"
     prior: float = 1.0
     dropout_samples: int = 3  # consecutive expected samples missing: a dropout
+    detector: str = "per_step"  # "per_step" | "sequential" (docs/fdi.md#the-sequential-test)
+    sequential_drifts: tuple[float, ...] = (0.5, 2.0)
+    variance_ratio: float = 2.0
+    scale_quantile: float = 0.95
 
 
 @dataclass(frozen=True)
 class Calibration:
-    """Healthy moments of each test's residual, and the run-level levels per test."""
+    """Healthy moments of each test's residual, the run-level levels per test, and for the
+    sequential test each test's scales (L + 1, d) per family and channel and its union
+    level (the largest normalised statistic of the threshold runs)."""
 
     moments: dict[str, ResidualMoments]
     levels: dict[str, float] = field(default_factory=dict)
     union_level: float = 1.0
+    scales: dict[str, Array] = field(default_factory=dict)
+    sequential_level: float = 1.0
 
 
 @dataclass(frozen=True)
 class FDIState:
     """Run state: isolation-estimator beliefs and precisions, the channels excluded from
     every test after an isolation (B, D), the decision's counters (B,), and the dropout
-    rule's missing runs, open dropouts (B, D) and log (:mod:`ftaic.diagnosis.dropout`)."""
+    rule's missing runs, open dropouts (B, D) and log (:mod:`ftaic.diagnosis.dropout`), the
+    sequential test's accumulators (B, 3, 2L + 1, D) and their running maxima (B, 3, L + 1,
+    D) (:mod:`ftaic.diagnosis.sequential`)."""
 
     mu_p: Array
     mu_v: Array
@@ -85,6 +96,8 @@ class FDIState:
     missing_run: Array
     dropout_row: Array
     dropouts: DropoutLog
+    cusum: Array
+    cusum_max: Array
 
 
 @dataclass(frozen=True)
@@ -135,21 +148,41 @@ class FDISystem:
             "visual": tuple(range(2 * n, D)),
         }
         self.active_tests = tuple(t for t in settings.tests if camera_enabled or t != "visual")
+        self.sequential = settings.method == "chebyshev" and settings.detector == "sequential"
+        self.drifts = np.asarray(settings.sequential_drifts, dtype=float)
         self.tests: dict[str, ResidualTest] = {}
+        self.sequential_scales = np.zeros((3, self.drifts.size + 1, D))
         if calibration is not None and settings.method == "chebyshev":
             self.tests = self._tests(calibration)
+            if self.sequential:
+                self.sequential_scales = self._sequential_scales(calibration)
 
     def _tests(self, calibration: Calibration) -> dict[str, ResidualTest]:
         s, tests = self.settings, {}
         for name in self.active_tests:
             if name not in calibration.moments:
                 raise NotCalibratedError(f"the calibration has no moments for the {name} test")
-            level = max(1.0, s.alpha * calibration.union_level) if s.run_level == "max" else 1.0
+            run_level = s.run_level == "max" and not self.sequential
+            level = max(1.0, s.alpha * calibration.union_level) if run_level else 1.0
             tests[name] = ResidualTest(
                 name, calibration.moments[name], self.channels[name], s.alpha, s.threshold_form,
                 level,
             )  # fmt: skip
         return tests
+
+    def _sequential_scales(self, calibration: Calibration) -> Array:
+        """Per test, family and channel the scale × the union level (3, L + 1, D): the
+        sequential test alarms when a statistic exceeds it (zero: not tested)."""
+        out = np.zeros((3, self.drifts.size + 1, 2 * self.n + self.m))
+        for name in self.active_tests:
+            if name not in calibration.scales:
+                raise NotCalibratedError(
+                    f"the calibration has no sequential scales for the {name} test: "
+                    "recalibrate with fdi.detector = 'sequential'"
+                )
+            scale = np.asarray(calibration.scales[name], dtype=float)
+            out[TESTS.index(name), :, : scale.shape[1]] = scale * calibration.sequential_level
+        return out
 
     @property
     def needs_calibration(self) -> bool:
@@ -164,6 +197,7 @@ class FDISystem:
         mu0 = np.concatenate([q0, dq0], axis=-1).astype(float)
         s = self.settings
         missing_run, dropout_row = new_dropout_state(B, 2 * n + m)
+        cusum, cusum_max = new_cusums(B, self.drifts.size, 2 * n + m)
         return FDIState(
             mu_p=mu0.copy(),
             mu_v=mu0.copy(),
@@ -174,6 +208,8 @@ class FDISystem:
             missing_run=missing_run,
             dropout_row=dropout_row,
             dropouts=new_dropout_log(B, MAX_DROPOUTS),
+            cusum=cusum,
+            cusum_max=cusum_max,
         )
 
     def step(
@@ -214,6 +250,8 @@ class FDISystem:
             name: test.evaluate(k, residuals[name], state.excluded)
             for name, test in self.tests.items()
         }
+        if self.sequential:
+            outcomes, new_state = self._sequential_step(k, new_state, outcomes, mode == "on")
         alarm = np.zeros(B, dtype=bool)
         for o in outcomes.values():
             alarm |= o.alarm
@@ -240,6 +278,35 @@ class FDISystem:
                          counters[b])  # fmt: skip
         return replace(state, missing_run=missing_run, dropout_row=dropout_row, dropouts=log,
                        counters=counters)  # fmt: skip
+
+    def _sequential_step(self, k: int, state: FDIState, outcomes: dict[str, TestOutcome],
+                         rest: bool) -> tuple[dict[str, TestOutcome], FDIState]:  # fmt: skip
+        """The sequential test on each test's z-scores, trial by trial (the shared
+        :func:`~ftaic.diagnosis.sequential.sequential_test_step`): its normalised statistic,
+        alarm (above 1: the scales carry the union level) and per-channel evidence replace
+        the per-step test's (d² stays) until the trial's first isolation, after which its
+        per-step test decides (docs/fdi.md#after-an-isolation). With ``rest`` a trial
+        within its refractory rest starts afresh."""
+        g, maxima = state.cusum.copy(), state.cusum_max.copy()
+        B, D = g.shape[0], g.shape[-1]
+        if rest:
+            for b in np.flatnonzero(k < state.counters["refractory_until"]):
+                reset_cusums(g[b])
+        ratio, new = self.settings.variance_ratio, {}
+        rows = np.flatnonzero(state.counters["events"] == 0)
+        for name, o in outcomes.items():
+            t, width = TESTS.index(name), o.z.shape[1]
+            z = np.zeros((B, D))
+            z[:, :width] = o.z
+            threshold, norm = o.threshold.copy(), o.normalized.copy()
+            for b in rows:  # z[b] becomes the channels' evidence
+                norm[b] = sequential_test_step(g[b, t], z[b], self.sequential_scales[t],
+                                               maxima[b, t], width, self.drifts, ratio, z[b])  # fmt: skip
+                threshold[b] = np.nan
+            alarm = np.where(state.counters["events"] == 0, norm > 1.0, o.alarm)
+            new[name] = replace(o, threshold=threshold, normalized=norm, alarm=alarm,
+                                z=z[:, :width])  # fmt: skip
+        return new, replace(state, cusum=g, cusum_max=maxima)
 
     def _isolation(self, k: int, state: FDIState, outcomes: dict[str, TestOutcome], B: int):
         """The shared decision table and, per isolating trial, the shared isolation."""
@@ -269,6 +336,9 @@ class FDISystem:
             shared.isolate(excluded[b], prec_p[b], prec_v[b], counters[b], k, int(sensor[b]),
                            int(channel[b]), recovery, self.settings.refractory_steps,
                            n)  # fmt: skip
+            counters["events"][b] += 1  # as the compiled record_event counts them
+            if self.sequential:
+                reset_cusums(state.cusum[b])  # this step's own copy (_sequential_step)
         state = replace(
             state,
             excluded=excluded,

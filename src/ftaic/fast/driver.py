@@ -23,6 +23,7 @@ from ftaic.diagnosis.dropout import (
     new_dropout_log,
     new_dropout_state,
 )
+from ftaic.diagnosis.sequential import new_cusums
 from ftaic.diagnosis.streaming import STREAM_SWEEP, StreamSummary, empty_summary, split_step
 from ftaic.errors import ConfigError, NotCalibratedError, NumericalError
 from ftaic.fast.layouts import (
@@ -89,7 +90,7 @@ def initial_state(setup: RunSetup, model: LoopModel, B: int) -> TrialState:
     detector = DetectorState(
         rows(x0), rows(x0), rows(model.fdi.prec_p), rows(model.fdi.prec_v),
         rows(np.zeros(2 * n + m, dtype=np.bool_)), new_counters(B),
-        *new_dropout_state(B, 2 * n + m),
+        *new_dropout_state(B, 2 * n + m), *new_cusums(B, model.fdi.drifts.size, 2 * n + m),
     )  # fmt: skip
     return TrialState(plant, controller, detector)
 
@@ -194,10 +195,10 @@ def _run_chunks(model, state, out, seeds, progress, threads, has_fault_noise) ->
             pool.shutdown()
 
 
-def _detector_record(setup, out, counters, fdi_mode, fdi_steps, split, sweep) -> DetectorRecord:  # noqa: ANN001
-    """The typed record of the tests, alarms, summary and events (``out`` the batch's
-    DetectorOutputs)."""
-    fdi, B = setup.fdi, out.alarm.shape[0]
+def _detector_record(setup, out, state, fdi_mode, fdi_steps, split, sweep) -> DetectorRecord:  # noqa: ANN001
+    """The typed record of the tests, alarms, summary, events and the sequential test's
+    maxima (``out`` the batch's DetectorOutputs, ``state`` its DetectorState)."""
+    fdi, B, counters = setup.fdi, out.alarm.shape[0], state.counters
     names = (
         ["controller"] if setup.controller.kind == "ukf" else (list(fdi.tests) or ["controller"])
     )
@@ -222,8 +223,9 @@ def _detector_record(setup, out, counters, fdi_mode, fdi_steps, split, sweep) ->
     if fdi_mode == "on" and setup.controller.kind != "ukf":
         dropout_count = counters["dropouts"].astype(np.int64).copy()
         dropouts = logged_dropouts(out.dropouts, dropout_count)
+    sequential_max = state.cusum_max.copy() if getattr(fdi, "sequential", False) else None
     return DetectorRecord(tests, alarm, summary, events, count, event_tests, dropouts,
-                          dropout_count)  # fmt: skip
+                          dropout_count, sequential_max)  # fmt: skip
 
 
 def _monitor_record(setup, out) -> MonitorRecord:  # noqa: ANN001
@@ -271,7 +273,7 @@ def run_batch_fast(
     if fdi_mode == "monitor":
         monitor = _monitor_record(setup, out.detector)
     elif fdi_mode != "off":
-        detector = _detector_record(setup, out.detector, state.detector.counters, fdi_mode,
+        detector = _detector_record(setup, out.detector, state.detector, fdi_mode,
                                     fdi_steps, split, sweep_arr)  # fmt: skip
     goal = np.broadcast_to(setup.goals, (B, K, n))
     return SimulationResult(

@@ -21,6 +21,7 @@ from ftaic.diagnosis.decision import (
     ukf_block_isolation,
 )
 from ftaic.diagnosis.dropout import dropout_step
+from ftaic.diagnosis.sequential import reset_cusums, sequential_test_step
 from ftaic.diagnosis.streaming import stream_tests_step
 from ftaic.fast.layouts import CHEBYSHEV, FDI_MONITOR, FDI_ON, STATIC_SPE
 from ftaic.fast.residual_tests import BIG, evaluate_test_into, static_spe_into
@@ -95,8 +96,21 @@ def record_event(out, counters, k, sensor, channel, test):
 
 
 @inlined
-def run_test(test, t, residual, excluded, fdi, k, tw, dec, out):
-    """Residual test t (0 controller, 1 F_p, 2 F_v) at step k, into the decision's row t."""
+def sequential_outcome(fdi, det, t, width, dec):
+    """The sequential test of test t on its z-scores ``dec.z[t]`` (the shared
+    :func:`~ftaic.diagnosis.sequential.sequential_test_step`): (NaN threshold on d², its
+    normalised statistic, alarm above 1); ``dec.z[t]`` becomes the channels' evidence."""
+    z = dec.z[t]
+    nz = sequential_test_step(det.cusum[t], z, fdi.sequential_scales[t], det.cusum_max[t],
+                              width, fdi.drifts, fdi.variance_ratio, z)  # fmt: skip
+    return np.nan, nz, nz > 1.0
+
+
+@inlined
+def run_test(test, t, residual, excluded, fdi, det, k, tw, dec, out):
+    """Residual test t (0 controller, 1 F_p, 2 F_v) at step k, into the decision's row t:
+    the per-step test, or with ``fdi.sequential`` until the run's first isolation the
+    sequential test on its z-scores (docs/fdi.md#after-an-isolation)."""
     dec.alarms[t], dec.norms[t], dec.active[t] = False, 0.0, test.active
     dec.levels[t], dec.normalized[t] = test.level, np.nan
     if not test.active:
@@ -104,6 +118,8 @@ def run_test(test, t, residual, excluded, fdi, k, tw, dec, out):
     d2, nr, threshold, nz, alarm = evaluate_test_into(
         test, k, residual, excluded, fdi.literal, tw, dec.z[t]
     )
+    if fdi.sequential and det.counters.events == 0:  # after an isolation: the per-step test
+        threshold, nz, alarm = sequential_outcome(fdi, det, t, test.channels.shape[0], dec)
     record_test(out, t, k, d2, threshold, nz, alarm)
     dec.alarms[t], dec.normalized[t] = alarm, nz
     dec.norms[t] = 0.0 if np.isnan(nz) else min(nz, BIG)  # as np.nan_to_num
@@ -121,16 +137,21 @@ def isolate_and_recover(fdi, det, prec, dec, n, m, k, out):
             fdi.recovery, fdi.refractory_steps, n)  # fmt: skip
     record_event(out, det.counters, k, sensor, channel, test)
     recover(prec, fdi.recovery, sensor, channel, n, m)
+    if fdi.sequential:
+        reset_cusums(det.cusum)
 
 
 @inlined
 def chebyshev_step(model, det, prec, work, out, k):
-    """The three residual tests; in "on" mode the decision table, isolation and recovery."""
+    """The three residual tests; in "on" mode the decision table, isolation and recovery
+    (the sequential test starts afresh within an isolation's refractory rest)."""
     tests, fdi, cfg, dec, tw = model.tests, model.fdi, model.config, work.decision, work.test
     C, P, V = CONTROLLER, PROPRIOCEPTIVE, VISUAL
-    run_test(tests[C], C, work.innov.residual, det.excluded, fdi, k, tw, dec, out)
-    run_test(tests[P], P, work.iso.p.residual, det.excluded, fdi, k, tw, dec, out)
-    run_test(tests[V], V, work.iso.v.residual, det.excluded, fdi, k, tw, dec, out)
+    if fdi.sequential and cfg.fdi_mode == FDI_ON and k < det.counters.refractory_until:
+        reset_cusums(det.cusum)
+    run_test(tests[C], C, work.innov.residual, det.excluded, fdi, det, k, tw, dec, out)
+    run_test(tests[P], P, work.iso.p.residual, det.excluded, fdi, det, k, tw, dec, out)
+    run_test(tests[V], V, work.iso.v.residual, det.excluded, fdi, det, k, tw, dec, out)
     alarms = dec.alarms
     record_alarm(out, dec, k, cfg.split, model.sweep, alarms[C] or alarms[P] or alarms[V])
     if cfg.fdi_mode == FDI_ON:

@@ -210,6 +210,10 @@ class FDIModel(NamedTuple):
     prec_v: np.ndarray  # (D,) F_v's
     estimator_v: EstimatorModel  # F_v's
     dropout_samples: int  # consecutive expected samples missing: a dropout
+    sequential: bool  # fdi.detector = "sequential" (docs/fdi.md#the-sequential-test)
+    drifts: np.ndarray  # (L,) the mean CUSUMs' drifts ν
+    variance_ratio: float  # λ of the variance CUSUMs
+    sequential_scales: np.ndarray  # (3, L + 1, D) scale × union level per family, channel
 
 
 CHEBYSHEV, STATIC_SPE, NIS = 0, 1, 2
@@ -281,7 +285,8 @@ class ControllerState(NamedTuple):
 
 
 class DetectorState(NamedTuple):
-    """The isolation estimators, the channels excluded after isolation, the counters."""
+    """The isolation estimators, the channels excluded after isolation, the counters, the
+    dropout rule's runs and the sequential test's CUSUMs."""
 
     mu_p: np.ndarray  # (2n,) F_p's belief
     mu_v: np.ndarray  # (2n,) F_v's belief
@@ -291,6 +296,8 @@ class DetectorState(NamedTuple):
     counters: np.ndarray | np.void  # COUNTERS records: (B,) in the batch, one trial's record a view
     missing_run: np.ndarray  # (D,) int64: consecutive expected samples missing
     dropout_row: np.ndarray  # (D,) int64: the log row of the channel's open dropout, −1
+    cusum: np.ndarray  # (3, 2L + 1, D) the sequential test's accumulators
+    cusum_max: np.ndarray  # (3, L + 1, D) their families' running maxima
 
 
 class TrialState(NamedTuple):

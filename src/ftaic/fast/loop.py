@@ -235,7 +235,8 @@ def trial_state(batch, b):
         ControllerState(c.mu[b], c.mu_pp[b], c.mu_u[b], c.iota[b], c.prec[b], c.commands[b],
                         c.u_prev[b], c.ukf_x[b], c.ukf_P[b]),
         DetectorState(d.mu_p[b], d.mu_v[b], d.prec_p[b], d.prec_v[b], d.excluded[b],
-                      d.counters[b], d.missing_run[b], d.dropout_row[b]),
+                      d.counters[b], d.missing_run[b], d.dropout_row[b], d.cusum[b],
+                      d.cusum_max[b]),
     )  # fmt: skip
 
 

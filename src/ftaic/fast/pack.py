@@ -82,6 +82,9 @@ PACKED: dict[str, str] = {
     "FDISettings.visual_prediction": "fdi.estimator_v.prediction",
     "FDISettings.prior": "fdi.estimator.prec_x",
     "FDISettings.dropout_samples": "fdi.dropout_samples",
+    "FDISettings.detector": "fdi.sequential",
+    "FDISettings.sequential_drifts": "fdi.drifts",
+    "FDISettings.variance_ratio": "fdi.variance_ratio",
     "IsolationSettings.exclusion_steps": "fdi.exclusion_steps",
     "IsolationSettings.dominance": "fdi.dominance",
     "UKFSettings.alpha": "ukf.Wm",
@@ -117,6 +120,8 @@ NOT_PACKED: dict[str, str] = {
     "FDISettings.moments": "the calibrated moments carry their kind (ResidualTest.moments)",
     "FDISettings.run_level": "applied in each test's level (ResidualTest.level)",
     "FDISettings.tests": "the active tests are the calibrated ones (FDISystem.tests)",
+    "FDISettings.scale_quantile": "a calibration setting: the packed scales carry it "
+    "(FDISystem.sequential_scales)",
     "SensorSuite.robot": "packed as the robot (pack_robot)",
     "SensorSuite.dt": "the loop's Δt is the scenario's (the same value)",
 }
@@ -274,7 +279,8 @@ def pack_detector(setup, fdi_mode: str) -> tuple[FDIModel, tuple]:  # noqa: ANN0
         dominance = fdi.dominance if fdi is not None else 1.0
         model = FDIModel(NIS if fdi is not None else CHEBYSHEV, recovery, False, alpha, 0,
                          refractory, dominance, np.zeros(3), placeholder, np.zeros(D),
-                         np.zeros(D), placeholder, 0)  # fmt: skip
+                         np.zeros(D), placeholder, 0, False, np.zeros(1), 2.0,
+                         np.zeros((3, 2, D)))  # fmt: skip
         return model, tests
     fs = fdi.settings
     prec_p = np.concatenate([np.full(n, fs.prop_encoder), np.full(n, fs.prop_velocity),
@@ -294,6 +300,10 @@ def pack_detector(setup, fdi_mode: str) -> tuple[FDIModel, tuple]:  # noqa: ANN0
         prec_v,
         pack_estimator((fdi.est_v or fdi.est_p).settings),
         int(fs.dropout_samples),
+        bool(fdi.sequential),
+        np.array(fdi.drifts, dtype=float),
+        float(fs.variance_ratio),
+        np.ascontiguousarray(fdi.sequential_scales, dtype=float),
     )
     packed = [pack_test(fdi.tests[name]) if name in fdi.tests else no_test() for name in V.TESTS]
     if fdi_mode == "monitor":  # the controller's monitored channels

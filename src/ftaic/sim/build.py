@@ -248,6 +248,10 @@ def fdi_settings(s: Scenario) -> FDISettings:
         visual_prediction=f.visual.prediction,
         prior=f.prior,
         dropout_samples=f.dropout_samples,
+        detector=f.detector,
+        sequential_drifts=tuple(f.sequential.drifts),
+        variance_ratio=f.sequential.variance_ratio,
+        scale_quantile=f.sequential.scale_quantile,
     )
 
 

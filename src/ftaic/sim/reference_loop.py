@@ -123,6 +123,8 @@ class _Recorder:
         if self.fdi_mode == "off":
             return None, None
         detector = self.detector_record(sweep, fdi_steps)
+        if isinstance(fdi_state, FDIState) and self.setup.fdi.sequential:
+            detector = replace(detector, sequential_max=fdi_state.cusum_max.copy())
         return (_with_dropouts(detector, fdi_state) if self.fdi_mode == "on" else detector), None
 
     def monitor_record(self) -> MonitorRecord:

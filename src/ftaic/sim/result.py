@@ -67,6 +67,9 @@ class DetectorRecord:
     #: and their exact count (docs/fdi.md#dropouts)
     dropouts: list[list[tuple[int, int, int, int]]] | None = None
     dropout_count: Array | None = None
+    #: the sequential test's per-run maxima of each raw statistic (B, 3 tests, L + 1
+    #: families, D channels) (docs/fdi.md#the-sequential-test); None for the per-step test
+    sequential_max: Array | None = None
 
     def trial(self, i: int) -> DetectorRecord:
         return DetectorRecord(
@@ -78,6 +81,7 @@ class DetectorRecord:
             event_tests=None if self.event_tests is None else [self.event_tests[i]],
             dropouts=None if self.dropouts is None else [self.dropouts[i]],
             dropout_count=None if self.dropout_count is None else self.dropout_count[i : i + 1],
+            sequential_max=None if self.sequential_max is None else self.sequential_max[i : i + 1],
         )
 
     def trial_dropouts(self) -> list[tuple[int, int, int, int]]:

@@ -98,6 +98,11 @@ COLUMN_GROUPS: tuple[ColumnGroup, ...] = (
     ColumnGroup("y_q", _recorded("y_q"), "encoder readings as the controller got them (rad)"),
     ColumnGroup("y_dq", _recorded("y_dq"), "velocity sensor readings (rad/s)"),
     ColumnGroup("y_v", _recorded("y_v"), "camera readings (m); NaN between frames, off"),
+    ColumnGroup("stat", _statistic("controller", "normalized"), "the controlling estimator's "
+                "test's normalised statistic: d²/(n_r/α) (per_step; alarm above its level) or "
+                "the largest CUSUM over its scale × level (sequential; alarm above 1)"),
+    ColumnGroup("stat_p", _statistic("proprioceptive", "normalized"), "F_p's, as `stat`"),
+    ColumnGroup("stat_v", _statistic("visual", "normalized"), "F_v's, as `stat`"),
 )
 
 
