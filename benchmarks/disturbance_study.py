@@ -58,7 +58,8 @@ NUS, LAMBDA, Z2_CLIP, SCALE_Q = (0.5, 2.0), 2.0, 25.0, 95.0
 OMEGA_E, K_O, W_KV = 10.0, 50.0, 10  # E's bandwidth (rad/s), MO's gain (1/s), Kv's window
 WARMUP = 10  # first steps without the new residuals (Kv needs W_KV readings)
 ALPHA = 0.05
-LOOKBACK, T_WAIT, QUIET = 20, 50, 500  # steps: E/Vel evidence from H before the alarm; window
+LOOKBACK, T_WAIT, QUIET = 20, 50, 500  # steps: E/Vel evidence from H before the alarm;
+# the decision window (the variants use T_WAIT and 2·T_WAIT); quiet steps to leave 'disturbance'
 SIGMA = sq.SIGMA
 FAULT_ONSET, SIZES, KINDS = 8.0, (4, 8), ("bias", "drift", "noise", "gain")
 BLOCK_ONSETS = (0.25, 0.5, 1.0, 2.0, 7.6, 7.75, 8.5, 9.5, 5.0, 15.0)  # last two: at rest
@@ -71,7 +72,7 @@ VARIANTS = {  # name: (trigger, velocity-evidence group, decision window in step
     "CUSUM, MO, 50": ("cusum", "MO", T_WAIT),
     "today, Vel, 50": ("today", "Vel", T_WAIT),
 }
-MAIN = "CUSUM, Vel, 50"
+MAIN = "CUSUM, Vel, 100"  # the recommended rule
 
 
 @numba.njit(cache=False)
@@ -198,6 +199,7 @@ class Study:
         self.dq0 = np.asarray(self.healthy.robot.dq0, dtype=float)
         self.fault_onset = round(FAULT_ONSET / self.dt)
         self.cost = np.zeros(3)  # seconds in the observers, in the GP; steps
+        self.speed = 0.0  # Σ over the R_cal runs of y_dq per step (their mean: the speed)
 
     # -- residuals ----------------------------------------------------------------------
     def batches(self, scenario, seeds):  # noqa: ANN001
@@ -250,6 +252,7 @@ class Study:
         new_acc, onset_y = None, []
         for res, new, r in self.batches(self.healthy, seeds):
             onset_y.append(np.stack([r.y_q, r.y_dq, r.y_v])[:, :, self.fault_onset, 0])
+            self.speed = self.speed + r.y_dq.sum(0)
             for t in TESTS:
                 acc.setdefault(t, MomentAccumulator(*res[t].shape[1:])).add(res[t])
             if new_acc is None:
@@ -263,6 +266,7 @@ class Study:
             sd = np.sqrt(np.diagonal(m.cov, axis1=-2, axis2=-1))
             self.base.mom[t] = {"mean": m.mean, "sd": np.where(sd > 0, sd, np.nan),
                                 "chol": m.cholesky_full()}  # fmt: skip
+        self.speed = np.abs(self.speed / self.args.runs).max(-1)  # (K,) max_j |mean y_dq_j|
         self.base.onset_y = dict(zip(SIGMA, np.abs(np.concatenate(onset_y, 1).mean(1)),
                                      strict=True))
         stat = [a.moments("static") for a in new_tv]
@@ -303,14 +307,16 @@ class Study:
         return {name: decide(f[trig], f["E"], f[vel], f["K"], LOOKBACK, wait, QUIET)
                 for name, (trig, vel, wait) in VARIANTS.items()}  # fmt: skip
 
-    def case(self, scenario, seeds) -> dict:  # noqa: ANN001
-        """Per variant the labels (B, K) int8, and per group its first crossing step."""
+    def case(self, scenario, seeds, start: int = 0) -> dict:  # noqa: ANN001
+        """Per variant the labels (B, K) int8, and per group its first crossing step from
+        ``start`` on (−1: none)."""
         labs, first = [], []
         for res, new, *_ in self.batches(scenario, seeds):
             _, d2n, _, path = self.analyse(res, new, self.scale)
             f = self.flags(path, d2n)
             labs.append(self.labels(f))
-            first.append({g: np.where(v.any(1), v.argmax(1), -1) for g, v in f.items()})
+            first.append({g: np.where(v[:, start:].any(1), v[:, start:].argmax(1) + start, -1)
+                          for g, v in f.items()})  # fmt: skip
         lab = {n: np.concatenate([x[n] for x in labs]) for n in VARIANTS}
         return {"lab": lab, "first": {g: np.concatenate([x[g] for x in first]) for g in first[0]}}
 
@@ -335,7 +341,8 @@ def report_calibration(st: Study, extra: dict, th: dict) -> None:
     print(f"## Settings\n\nR_cal = R_thr = R_fa = {a.runs}; {a.seeds} runs per case; CUSUM "
           f"ν = {NUS}, variance λ = {LAMBDA}; scale = {SCALE_Q:g}th percentile of the R_cal "
           f"per-run maxima; E bandwidth {a.omega:g} rad/s, K_O = {K_O:g} 1/s, Kv window "
-          f"{W_KV} steps; rule: look-back {LOOKBACK}, window {T_WAIT}, quiet {QUIET} steps; "
+          f"{W_KV} steps; rule: look-back {LOOKBACK}, window {T_WAIT} or {2 * T_WAIT}, quiet "
+          f"{QUIET} steps; "
           f"today's test at α = {ALPHA}.\n")  # fmt: skip
     names = [f"{s}[{j}]" for s in NEW for j in range(2)]
     rows = []
@@ -380,9 +387,9 @@ def report_blocks(st: Study, seeds: list) -> dict:
             k0, k1 = round(t0 / dt), round((t0 + dur) / dt)
             s = st.healthy.updated({"disturbances": [{"kind": "block", "t_start": t0,
                                                       "duration": dur}]})  # fmt: skip
-            o = st.case(s, seeds)
+            o = st.case(s, seeds, k0)
             fr = o["first"]
-            sig_rows.append([f"{t0:g}", f"{dur:g}", *[med_ms(fr[g], k0, dt) + f" ({frac(fr[g] >= k0)})"
+            sig_rows.append([f"{t0:g}", f"{dur:g}", f"{st.speed[k0]:.3f}", *[med_ms(fr[g], k0, dt) + f" ({frac(fr[g] >= k0)})"
                              for g in ("cusum", "today", "E", "Vel", "MO", "Kc", "Kv")]])  # fmt: skip
             for name, lab in o["lab"].items():
                 dist = first(lab[:, k0:] == 2)
@@ -402,7 +409,9 @@ def report_blocks(st: Study, seeds: list) -> dict:
                                  frac(r["pre"]), frac(r["idle"][r["dist"]] >= 0),
                                  med_ms(r["idle"][r["dist"]], 0, dt)])  # fmt: skip
     print("## Block disturbances: which groups cross, median first crossing (ms from onset)\n")
-    sq.table(["onset (s)", "duration (s)", "CUSUM", "today", "E", "Vel", "MO", "Kc", "Kv"],
+    print("speed: the healthy arm's max over joints of |mean y_dq| at the onset (R_cal runs).\n")
+    sq.table(["onset (s)", "duration (s)", "speed (rad/s)", "CUSUM", "today", "E", "Vel", "MO",
+              "Kc", "Kv"],
              sig_rows)  # fmt: skip
     print(f"## Block disturbances: the rule ({MAIN})\n")
     print(f"alarm: runs whose detector alarms from the onset; dist ≤ 50: reported as "
@@ -425,12 +434,14 @@ def report_block_totals(tot: dict) -> None:
             x = [r for r in rs if sel(r)]
             cat = {k: np.concatenate([r[k] for r in x]) for k in ("alarm", "d50", "dist", "fault")}
             al = cat["alarm"]
+            d_lo, _ = wilson_interval(int(cat["d50"].sum()), cat["d50"].size)
+            _, f_hi = wilson_interval(int(cat["fault"].sum()), cat["fault"].size)
             rows.append([name, label, frac(al), frac(cat["d50"]),
-                         f"{cat['d50'][al].mean():.3f}" if al.any() else "–",
-                         frac(cat["fault"]),
-                         f"{cat['fault'][al].mean():.3f}" if al.any() else "–"])  # fmt: skip
-    sq.table(["rule", "blocks", "alarmed", "dist ≤ 50 ms", "of alarmed", "sensor fault",
-              "of alarmed"], rows)  # fmt: skip
+                         f"{cat['d50'].mean():.3f} (≥ {d_lo:.3f})", frac(cat["fault"]),
+                         f"{cat['fault'].mean():.3f} (≤ {f_hi:.3f})"])  # fmt: skip
+    print("Rates with the Wilson 95 % bound on the side of the target.\n")
+    sq.table(["rule", "blocks", "alarmed", "dist ≤ 50 ms", "rate", "sensor fault", "rate"],
+             rows)  # fmt: skip
 
 
 def report_faults(st: Study, seeds: list) -> None:
@@ -439,10 +450,11 @@ def report_faults(st: Study, seeds: list) -> None:
     dt, k0, rows, tot = st.dt, st.fault_onset, [], {n: [] for n in VARIANTS}
     for kind, sensor, size in cases:
         s = st.healthy.updated({"faults": [st.base.fault(sensor, kind, size)]})
-        o = st.case(s, seeds)
+        o = st.case(s, seeds, k0)
         fr = o["first"]
         r = [kind, sensor, size or "–"]
-        for name, lab in o["lab"].items():
+        for name in (MAIN, *[n for n in VARIANTS if n != MAIN]):
+            lab = o["lab"][name]
             dist = (lab[:, k0:] == 2).any(1)
             tot[name].append(dist)
             if name == MAIN:
@@ -450,7 +462,8 @@ def report_faults(st: Study, seeds: list) -> None:
                 r += [frac(alarm >= 0), med_ms(alarm, 0, dt), frac(dist), frac(fault >= 0),
                       med_ms(fault, 0, dt)]  # fmt: skip
             else:
-                r.append(frac(dist))
+                fault = first(lab[:, k0:] == 3)
+                r.append(f"{frac(dist)}, {med_ms(fault, 0, dt)}")
         r += [med_ms(fr[g], k0, dt) + f" ({frac(fr[g] >= k0)})" for g in ("E", "Vel", "Kc", "Kv")]
         r.append(frac((o["lab"][MAIN][:, :k0] >= 1).any(1)))
         rows.append(r)
@@ -461,9 +474,10 @@ def report_faults(st: Study, seeds: list) -> None:
           "before the onset.\n")  # fmt: skip
     other = [n for n in VARIANTS if n != MAIN]
     sq.table(["kind", "sensor", "size", "alarm", "delay", "dist", "fault", "delay",
-              *[f"dist ({n})" for n in other], "E", "Vel", "Kc", "Kv", "pre"], rows)  # fmt: skip
-    print("Totals, sensor-fault runs reported as disturbance: " + "; ".join(
-        f"{n} {frac(np.concatenate(v))}" for n, v in tot.items()) + "\n")  # fmt: skip
+              *[f"dist, delay ({n})" for n in other], "E", "Vel", "Kc", "Kv", "pre"], rows)  # fmt: skip
+    print("Totals, sensor-fault runs reported as disturbance (Wilson 95 % upper bound): "
+          + "; ".join(f"{n} {frac(x)} (≤ {wilson_interval(int(x.sum()), x.size)[1]:.4f})"
+                      for n, x in ((n, np.concatenate(v)) for n, v in tot.items())) + "\n")
 
 
 def main() -> None:
