@@ -23,14 +23,15 @@ Method (docs/disturbance_study.md):
 4. The rule (per trial): the detector's alarm opens a decision window; "sensor fault" as
    soon as a consistency group (Kc, Kv) crosses its level, "disturbance" when E and the
    velocity group both crossed since H steps before the alarm and no consistency group
-   did, "sensor fault" when the window (T_WAIT steps) closes undecided. A disturbance
-   stays one while the detector alarms and the consistency groups are silent.
+   did, "sensor fault" when the window (T_WAIT or 2·T_WAIT steps; the recommended rule:
+   100) closes undecided. A disturbance stays one while the detector alarms and the
+   consistency groups are silent; 500 quiet steps end it.
 5. Measured on R_fa further healthy runs, on block disturbances (onsets × durations) and
    on sensor faults (kind × sensor × 4σ, 8σ, freeze) from 8 s, 50 runs per case.
 
-Run (about 6 min on one core, after the library's numba cache is warm; prints Markdown):
+Run (about 4 min on one core once the library's numba cache is warm; prints Markdown):
 
-    FTAIC_CACHE_DIR=... PYTHONPATH=src taskset -c 1 .venv/bin/python benchmarks/disturbance_study.py
+    PYTHONPATH=src taskset -c 1 .venv/bin/python benchmarks/disturbance_study.py
 """
 
 from __future__ import annotations
@@ -205,11 +206,23 @@ class Study:
     def batches(self, scenario, seeds):  # noqa: ANN001
         for res, r in self.base.batches(scenario, seeds, record=("y_q", "y_dq", "y_v", "u")):
             t = time.perf_counter()
-            new = observers(r.y_q, r.y_dq, r.u, self.params, self.dt, self.args.omega, K_O, W_KV,
-                            self.q0, self.dq0)
+            new = observers(
+                r.y_q,
+                r.y_dq,
+                r.u,
+                self.params,
+                self.dt,
+                self.args.omega,
+                K_O,
+                W_KV,
+                self.q0,
+                self.dq0,
+            )
             t1 = time.perf_counter()
             kc = r.y_v - self.gp.mean(r.y_q)
-            self.cost += np.array([t1 - t, time.perf_counter() - t1, r.y_q.shape[0] * r.y_q.shape[1]])
+            self.cost += np.array(
+                [t1 - t, time.perf_counter() - t1, r.y_q.shape[0] * r.y_q.shape[1]]
+            )
             new = np.concatenate([new[..., :6], kc, new[..., 6:]], -1)
             new[:, :WARMUP] = np.nan
             yield res, new, r
@@ -267,8 +280,9 @@ class Study:
             self.base.mom[t] = {"mean": m.mean, "sd": np.where(sd > 0, sd, np.nan),
                                 "chol": m.cholesky_full()}  # fmt: skip
         self.speed = np.abs(self.speed / self.args.runs).max(-1)  # (K,) max_j |mean y_dq_j|
-        self.base.onset_y = dict(zip(SIGMA, np.abs(np.concatenate(onset_y, 1).mean(1)),
-                                     strict=True))
+        self.base.onset_y = dict(
+            zip(SIGMA, np.abs(np.concatenate(onset_y, 1).mean(1)), strict=True)
+        )
         stat = [a.moments("static") for a in new_tv]
         self.new_mean = np.array([m.mean[0, 0] for m in stat])
         self.new_sd = np.array([np.sqrt(m.cov[0, 0, 0]) for m in stat])
@@ -353,8 +367,10 @@ def report_calibration(st: Study, extra: dict, th: dict) -> None:
                      *[f"{th['acf'][ell, c]:.2f}" for ell in range(3)]])  # fmt: skip
     print("## New residuals on healthy runs (static moments; per-step sd relative to it)\n")
     sq.table(["channel", "mean", "sd", "per-step sd / sd (min–max)", "ρ1", "ρ2", "ρ3"], rows)
-    rows = [[s, f"{st.levels[i]:.2f}",
-             f"{np.median(st.scale[st.group_of == i]):.1f}"] for i, s in enumerate(SOURCES)]
+    rows = [
+        [s, f"{st.levels[i]:.2f}", f"{np.median(st.scale[st.group_of == i]):.1f}"]
+        for i, s in enumerate(SOURCES)
+    ]
     rows.append(["today (d²/n_r)", f"{st.today:.2f}", "–"])
     print("## Union level per group (largest scaled maximum over the R_thr runs)\n")
     sq.table(["group", "level", "median scale"], rows)
@@ -475,9 +491,14 @@ def report_faults(st: Study, seeds: list) -> None:
     other = [n for n in VARIANTS if n != MAIN]
     sq.table(["kind", "sensor", "size", "alarm", "delay", "dist", "fault", "delay",
               *[f"dist, delay ({n})" for n in other], "E", "Vel", "Kc", "Kv", "pre"], rows)  # fmt: skip
-    print("Totals, sensor-fault runs reported as disturbance (Wilson 95 % upper bound): "
-          + "; ".join(f"{n} {frac(x)} (≤ {wilson_interval(int(x.sum()), x.size)[1]:.4f})"
-                      for n, x in ((n, np.concatenate(v)) for n, v in tot.items())) + "\n")
+    print(
+        "Totals, sensor-fault runs reported as disturbance (Wilson 95 % upper bound): "
+        + "; ".join(
+            f"{n} {frac(x)} (≤ {wilson_interval(int(x.sum()), x.size)[1]:.4f})"
+            for n, x in ((n, np.concatenate(v)) for n, v in tot.items())
+        )
+        + "\n"
+    )
 
 
 def main() -> None:
@@ -499,8 +520,10 @@ def main() -> None:
     if args.only != "blocks":
         report_faults(st, seeds)
     c = st.cost
-    print(f"Offline cost per trial-step (NumPy/numba, batch of {BATCH}): E, Vel, MO and Kv "
-          f"{c[0] / c[2] * 1e9:.0f} ns, the GP at y_q {c[1] / c[2] * 1e9:.0f} ns\n")
+    print(
+        f"Offline cost per trial-step (NumPy/numba, batch of {BATCH}): E, Vel, MO and Kv "
+        f"{c[0] / c[2] * 1e9:.0f} ns, the GP at y_q {c[1] / c[2] * 1e9:.0f} ns\n"
+    )
     print(f"Run time: {time.perf_counter() - t0:.0f} s")
 
 
