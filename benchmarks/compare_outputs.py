@@ -14,7 +14,8 @@ campaigns/quick.toml``. ``compare`` checks:
   d², threshold and normalised statistic): within 1e-12 of the array's largest magnitude,
   NaN at the same places; alarms and isolation events identical;
 
-- ``trajectory.csv``: same columns and rows; every numeric column within 1e-12 relative to
+- ``trajectory.csv``: the base's columns in its order and the same rows (columns the new tree
+  appends, a contract extended, are named and not compared); every numeric column within 1e-12 relative to
   the column's largest magnitude (``|a - b| <= 1e-12 * max(max|a|, tiny)``); the ``alarm``
   and ``isolated`` columns identical;
 - ``summary.json``: the same keys; numbers within the same tolerance, everything else
@@ -142,8 +143,11 @@ def _compare_json(a, b, path: str, problems: list[str]) -> None:
 def _compare_trajectory(a: Path, b: Path) -> tuple[list[str], float]:
     labels = {c: str for c in ("alarm", "isolated")}  # text columns, compared as text
     fa, fb = pd.read_csv(a, dtype=labels), pd.read_csv(b, dtype=labels)
-    if list(fa.columns) != list(fb.columns) or len(fa) != len(fb):
+    extended = list(fb.columns[: len(fa.columns)]) == list(fa.columns)
+    if not extended or len(fa) != len(fb):
         return [f"columns or rows differ: {list(fa.columns)} vs {list(fb.columns)}"], np.inf
+    if len(fb.columns) > len(fa.columns):  # columns appended (a contract extended): not compared
+        print(f"  {b}: {len(fb.columns) - len(fa.columns)} columns appended", flush=True)
     problems, worst = [], 0.0
     for col in fa.columns:
         x, y = fa[col].to_numpy(), fb[col].to_numpy()

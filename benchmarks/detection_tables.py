@@ -1,6 +1,7 @@
 """Issue #12's acceptance tables from a campaign's trials (docs/campaigns.md#detection-by-fault-size).
 
     PYTHONPATH=src .venv/bin/python benchmarks/detection_tables.py OUT [VARIANT ...]
+    PYTHONPATH=src .venv/bin/python benchmarks/detection_tables.py OUT --beside A B
 
 OUT is a campaign's output folder (its trials.parquet, or its parts while it runs). Per
 variant: per-run false alarms on healthy trials (with and without block disturbances, Wilson
@@ -55,22 +56,32 @@ def size_bin(size: float) -> str | None:
     return None
 
 
-def detection(df: pd.DataFrame) -> list[str]:
+def sustained_faults(df: pd.DataFrame) -> pd.DataFrame:
+    """Fault trials but dropouts whose fault lasts ≥ 0.1 s, with their size bin."""
     faults = df[~df.healthy & (df.fault_kind != "dropout")].copy()
     end = faults.fault_t_end.fillna(np.inf)
     faults = faults[(end - faults.fault_t_start) >= SUSTAINED_S]
     faults["bin"] = faults.fault_size_sigma.map(size_bin)
+    return faults
+
+
+def cell(g: pd.DataFrame) -> str:
+    """detected %, median delay from 4σ (ms), isolated correctly % of one group."""
+    det = g[g.detected]
+    delay = det.delay_4sigma_s.dropna()
+    med = f"{1000 * delay.median():.0f}" if len(delay) else "–"
+    iso = int(g.isolation_correct.fillna(False).astype(bool).sum())
+    return f"{100 * len(det) / len(g):.0f} % | {med} | {100 * iso / len(g):.0f} %"
+
+
+def detection(df: pd.DataFrame) -> list[str]:
+    faults = sustained_faults(df)
     rows = ["| kind | sensor | size | n | detected | median delay (ms) | isolated correctly |",
             "|---|---|---|---|---|---|---|"]  # fmt: skip
     for (kind, sensor, b), g in faults.dropna(subset=["bin"]).groupby(
         ["fault_kind", "fault_sensor", "bin"]
     ):
-        det = g[g.detected]
-        delay = det.delay_4sigma_s.dropna()
-        med = f"{1000 * delay.median():.0f}" if len(delay) else "–"
-        iso = int(g.isolation_correct.fillna(False).astype(bool).sum())
-        rows.append(f"| {kind} | {sensor} | {b} | {len(g)} | {100 * len(det) / len(g):.0f} % | "
-                    f"{med} | {100 * iso / len(g):.0f} % |")  # fmt: skip
+        rows.append(f"| {kind} | {sensor} | {b} | {len(g)} | {cell(g)} |")
     big = faults[faults.fault_size_sigma >= 4.0]
     n, det = len(big), int(big.detected.sum())
     iso = int(big.isolation_correct.fillna(False).astype(bool).sum())
@@ -78,7 +89,7 @@ def detection(df: pd.DataFrame) -> list[str]:
     rows.append("")
     rows.append(f"Faults ≥ 4σ sustained ≥ {SUSTAINED_S} s: detected {share(det, n)}, "
                 f"median delay {1000 * delay.median():.0f} ms, isolated correctly "
-                f"{share(iso, n)}; unsized (camera freeze) {int(faults.bin.isna().sum())}.")  # fmt: skip
+                f"{share(iso, n)}; below 2σ or unsized (a camera freeze): {int(faults.bin.isna().sum())}.")  # fmt: skip
     return rows
 
 
@@ -100,7 +111,24 @@ def multiple_isolations(df: pd.DataFrame) -> list[str]:
     return rows
 
 
+def beside(df: pd.DataFrame, first: str, second: str) -> list[str]:
+    """The kind × sensor × size table of two variants side by side (the same trials)."""
+    a, b = (sustained_faults(df[df.variant == v]) for v in (first, second))
+    keys = ["fault_kind", "fault_sensor", "bin"]
+    rows = [f"| kind | sensor | size | n | {first}: detected | delay (ms) | isolated | "
+            f"{second}: detected | delay (ms) | isolated |", "|---" * 10 + "|"]  # fmt: skip
+    groups_b = dict(list(b.dropna(subset=["bin"]).groupby(keys)))
+    for key, g in a.dropna(subset=["bin"]).groupby(keys):
+        other = groups_b.get(key)
+        right = cell(other) if other is not None else "– | – | –"
+        rows.append(f"| {' | '.join(key)} | {len(g)} | {cell(g)} | {right} |")
+    return rows
+
+
 def main(argv: list[str]) -> None:
+    if argv[1:2] == ["--beside"]:  # OUT --beside A B
+        print("\n".join(beside(trials(Path(argv[0])), argv[2], argv[3])))
+        return
     df = trials(Path(argv[0]))
     for variant in argv[1:] or sorted(df.variant.unique()):
         v = df[df.variant == variant]

@@ -100,13 +100,16 @@ SWEEPS: dict[str, Sweep] = {
         FLOAT,
         "1",
         "per-step false-alarm rate on the healthy part that the plain Chebyshev threshold "
-        "n_r/α' would give",
+        "n_r/α' would give (null for `detector = \"sequential\"`)",
     ),
-    "fa_step_test": Sweep(FLOAT, "1", "per-step false-alarm rate, detector only, threshold n_r/α'"),
+    "fa_step_test": Sweep(
+        FLOAT, "1", "per-step false-alarm rate, detector only, threshold n_r/α' (per_step only)"
+    ),
     "fa_run_test": Sweep(
         BOOL,
         "",
-        'any alarm in the run, detector only, threshold n_r/α\' (`run_level = "none"` only)',
+        'any alarm in the run, detector only, threshold n_r/α\' (`run_level = "none"` and '
+        '`detector = "per_step"` only)',
     ),
 }
 

@@ -114,9 +114,9 @@ def _detector_only(setup: RunSetup, sweep: list[float]) -> dict[str, Any]:
         "fa_rate_step_test": n_fa / tested if tested else np.nan,
         "fa_run_test": bool(n_fa > 0),
     }
+    per_step = setup.scenario.fdi.detector == "per_step"  # the sweeps rescale its α
     for a, c in zip(ALPHAS, summary.sweep_counts()[0], strict=True):
-        out[alpha_column("fa_step_test", a)] = float(c) / tested if tested else np.nan
-    per_step = setup.scenario.fdi.detector == "per_step"
+        out[alpha_column("fa_step_test", a)] = float(c) / tested if tested and per_step else np.nan
     if per_step and setup.scenario.fdi.run_level == "none":  # level 1: ratio = d²/(n_r/α)
         # any alarm in the run at α' ⇔ its largest normalised statistic exceeds α/α'
         for a, level in zip(ALPHAS, sweep, strict=True):
@@ -143,7 +143,9 @@ def _metrics(campaign: Campaign, variant: Variant, setup: RunSetup, trial: Trial
         out["fa_run"] = bool(n_fa > 0)
         counts = summary.sweep_counts()[0]
         for a, c in zip(ALPHAS, counts, strict=True):
-            out[alpha_key(a)] = float(c) / tested if tested else np.nan
+            # the sweep rescales the per-step test's α; the sequential test has none
+            swept = tested and s.fdi.detector == "per_step"
+            out[alpha_key(a)] = float(c) / tested if swept else np.nan
         out["max_ratio_pre"] = float(summary.max_ratio()[0])
         out["max_ratio_post"] = float(summary.max_ratio(post=True)[0])
         first_post = int(summary.first_alarm(post=True)[0])
