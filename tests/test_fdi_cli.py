@@ -167,3 +167,25 @@ def test_static_spe_baseline_alarms_when_quadratic_spe_exceeds_psi():
     np.testing.assert_array_equal(r.detector.alarm, spe_v > psi)
     k_change = s.step_of(5.0)
     assert r.detector.alarm[k_change : k_change + 500].any()  # fires at the goal change
+
+
+def test_simulate_runs_the_sequential_test_end_to_end(tmp_path):
+    """``detector = "sequential"``: `simulate --plot` calibrates its three phases (moments,
+    scales, level), caches them, and writes each test's statistic; the encoder freeze is
+    detected and isolated on encoder 0 (a frozen joint separates from F_p's belief)."""
+    path = _short_detected_scenario(tmp_path)
+    s = load_scenario(path)
+    path.write_text(s.updated({"fdi": {"detector": "sequential"}}).to_toml())
+    out = tmp_path / "sim"
+    res = _run(["simulate", str(path), "--out", str(out), "--plot"], tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert "10 + 10 healthy runs" in res.stderr  # the announcement of the calibration
+    frame = pd.read_csv(out / "trajectory.csv", keep_default_na=False)
+    assert list(frame.columns[-3:]) == ["stat", "stat_p", "stat_v"]
+    summary = json.loads((out / "summary.json").read_text())
+    first = summary["detections"][0]
+    assert (first["sensor"], first["channel"]) == ("encoder", 0) and first["time"] >= 0.3
+    assert (out / "response.png").exists()
+    (cached,) = (tmp_path / "cache" / "calibration").glob("*.npz")
+    with np.load(cached) as data:
+        assert "controller__scales" in data.files
