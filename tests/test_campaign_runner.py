@@ -164,3 +164,27 @@ def test_summary_and_report(six):
             "isolation_confusion.png",
         )
     )
+
+
+def test_resume_refuses_an_edited_base_scenario_naming_it(tmp_path):
+    """The campaign file names its base scenario by path; the results depend on its content
+    (issue #13): an edit between a run and its --resume is refused in one line, exit 2."""
+    base = tmp_path / "base.toml"
+    base.write_text((TINY.parent / "../../scenarios/paper_healthy.toml").resolve().read_text())
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY.read_text().replace('base = "../../scenarios/paper_healthy.toml"',
+                                             'base = "base.toml"'))  # fmt: skip
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "ftaic", "campaign", str(spec), "--out", str(out), "--trials"]
+    first = subprocess.run([*cmd, "2", "--workers", "1"], capture_output=True, text=True)
+    assert first.returncode == 0, first.stderr
+    unchanged = subprocess.run([*cmd, "3", "--workers", "1", "--resume"], capture_output=True,
+                               text=True)  # fmt: skip
+    assert unchanged.returncode == 0, unchanged.stderr  # the same setup resumes
+    base.write_text(base.read_text().replace("sigma = 0.001", "sigma = 0.002", 1))
+    edited = subprocess.run([*cmd, "4", "--workers", "1", "--resume"], capture_output=True,
+                            text=True)  # fmt: skip
+    assert edited.returncode == 2
+    assert edited.stderr.count("\n") == 1 and "scenario of variant uaic_dyn" in edited.stderr
+    assert "campaign file" not in edited.stderr  # the campaign file itself did not change
+    assert len(pd.read_parquet(out / "trials.parquet")) == 3 * 2  # nothing was added

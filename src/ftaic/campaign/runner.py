@@ -40,10 +40,33 @@ Progress = Callable[[str, int, int], None]
 _WORKER: dict[str, Any] = {}  # per worker process: the campaign's variant set-ups
 
 
-def campaign_hash(campaign: Campaign) -> str:
-    """What the results depend on: the campaign file's content, the trial count aside."""
-    text = campaign.with_trials(1).to_toml()
+def _digest(obj: Any) -> str:  # noqa: ANN401 - any JSON-able value
+    text = json.dumps(obj, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def campaign_fingerprint(campaign: Campaign) -> dict[str, str]:
+    """What a trial's result depends on, part by part (each hashed): the campaign file (the
+    trial count aside), every variant's resolved scenario (the base scenario's content, not
+    only its path), the campaign that calibrates it (``calibration_campaign``) and the
+    package version."""
+    from ftaic import __version__
+
+    parts = {"campaign file": _digest(campaign.with_trials(1).to_toml())}
+    for v in campaign.variants:
+        parts[f"scenario of variant {v.name} (base scenario included)"] = _digest(
+            campaign.variant_data(v.name)
+        )
+    source = campaign.calibration_source
+    if source is not campaign:
+        parts["calibration campaign"] = _digest(campaign_fingerprint(source))
+    parts["ftaic version"] = __version__
+    return parts
+
+
+def campaign_hash(campaign: Campaign) -> str:
+    """What the results depend on (:func:`campaign_fingerprint`), in one hash."""
+    return _digest(campaign_fingerprint(campaign))
 
 
 # -- work run in the workers -------------------------------------------------------------
@@ -218,17 +241,31 @@ def _prepare_out(out: Path, campaign: Campaign, resume: bool) -> None:
             f"--out: {out} already holds results; pass --resume to continue it or choose "
             "another directory"
         )
+    fingerprint = campaign_fingerprint(campaign)
     if resume and manifest.exists():
-        old = json.loads(manifest.read_text()).get("campaign_hash")
-        if old != key:
-            raise ConfigError(
-                f"--resume: {out} holds results of a different campaign (hash {old}, this "
-                f"file {key}); use another --out"
-            )
+        _check_resumable(out, json.loads(manifest.read_text()), fingerprint, key)
     (out / "parts").mkdir(parents=True, exist_ok=True)
     (out / "calibration").mkdir(exist_ok=True)
-    manifest.write_text(json.dumps({"campaign": campaign.name, "campaign_hash": key}) + "\n")
+    record = {"campaign": campaign.name, "campaign_hash": key, "fingerprint": fingerprint}
+    manifest.write_text(json.dumps(record, indent=1) + "\n")
     (out / "campaign.toml").write_text(campaign.to_toml())
+
+
+def _check_resumable(out: Path, old: dict, fingerprint: dict[str, str], key: str) -> None:
+    """Refuse to resume results made by something else, naming what changed."""
+    if old.get("campaign_hash") == key:
+        return
+    before = old.get("fingerprint")
+    if not isinstance(before, dict):
+        what = "an earlier version of ftaic, which did not record what they depend on"
+    else:
+        parts = dict.fromkeys([*before, *fingerprint])
+        changed = [k for k in parts if before.get(k) != fingerprint.get(k)]
+        what = "a different " + ", ".join(changed)
+    raise ConfigError(
+        f"--resume: the results in {out} were made with {what}; continue with the setup that "
+        "made them, or run into another --out"
+    )
 
 
 def run_campaign(
