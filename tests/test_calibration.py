@@ -10,21 +10,28 @@ an ``[fdi]`` field that :mod:`ftaic.diagnosis.calibration` does not classify fai
 
 from __future__ import annotations
 
+import dataclasses
+import shutil
 from collections.abc import Iterator
 from typing import Any, Literal, get_args, get_origin
 
 import numpy as np
 import pytest
 
-from ftaic.calibration import calibrate
+from ftaic.calibration import calibrate, calibration_for
 from ftaic.config.fdi_schema import FDI
 from ftaic.config.fields import Section
 from ftaic.diagnosis.calibration import (
     KEY_FDI_FIELDS,
     NOT_KEY_FDI_FIELDS,
     NOT_KEY_SCENARIO_FIELDS,
+    cached_calibration_path,
     calibration_key,
+    calibration_problem,
+    load_calibration,
+    save_calibration,
 )
+from ftaic.errors import ConfigError
 from ftaic.scenario import Scenario, scenario_from_dict
 
 pytestmark = pytest.mark.filterwarnings("ignore:.*belief update oscillates:UserWarning")
@@ -210,3 +217,42 @@ def test_threshold_form_changes_the_stored_levels(base_calibration):
         expected = np.sqrt(base_calibration.levels[name] * n_r) / n_r
         assert literal.levels[name] == pytest.approx(expected, rel=1e-9)
         assert literal.levels[name] != pytest.approx(base_calibration.levels[name], rel=1e-3)
+
+
+# -- a cache entry is checked on load (issue #13) ------------------------------------------
+
+
+def test_another_scenarios_calibration_in_the_cache_is_said_and_recomputed():
+    """A readable, valid calibration of another set-up copied over the cache entry (a wrong
+    but well-formed file): detected by its key, said in one line, recomputed; the result is
+    what a clean cache gives."""
+    s, other = base_scenario(), base_scenario(simulation={"duration": 0.3})
+    clean = calibration_for(s)
+    path = cached_calibration_path(s)
+    calibration_for(other)
+    shutil.copy(cached_calibration_path(other), path)
+    said: list[str] = []
+    again = calibration_for(s, announce=said.append)
+    assert any("is not this scenario's" in line and "another set-up" in line for line in said)
+    for name, m in clean.moments.items():
+        assert np.array_equal(again.moments[name].mean, m.mean)
+        assert np.array_equal(again.moments[name].cov, m.cov)
+    assert calibration_problem(*load_calibration(path), s) is None  # the entry is rewritten
+
+
+@pytest.mark.parametrize("damage", ["nan", "shape"])
+def test_a_calibration_file_with_its_key_but_damaged_moments_is_refused(tmp_path, damage):
+    """The key matches but the moments are not finite or not of the scenario's shape."""
+    s = base_scenario()
+    cal, meta = calibrate(s, workers=1)
+    m = cal.moments["controller"]
+    bad = m.mean.copy()
+    if damage == "nan":
+        bad[3, 0] = np.nan
+    else:
+        bad = bad[:-1]
+    moments = dict(cal.moments, controller=dataclasses.replace(m, mean=bad))
+    path = tmp_path / "cal.npz"
+    save_calibration(dataclasses.replace(cal, moments=moments), meta, path)
+    with pytest.raises(ConfigError, match="fdi.calibration: .* controller moments"):
+        calibration_for(s.updated({"fdi": {"calibration": str(path)}}))

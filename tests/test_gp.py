@@ -3,7 +3,9 @@ Jacobian, accuracy and cache."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
+import shutil
 
 import numpy as np
 import pytest
@@ -355,3 +357,30 @@ def test_save_load_round_trip(tmp_path, default_model):
     path = tmp_path / "sub" / "model.npz"
     default_model.save(path)
     assert_same_model(GPCameraModel.load(path), default_model)
+
+
+@pytest.mark.parametrize("wrong", ["nan_alpha", "other_settings", "other_shape"])
+def test_a_readable_but_wrong_cache_entry_is_said_and_refitted(
+    tmp_path, monkeypatch, single_thread_blas, capfd, wrong
+):
+    """A well-formed file that is not this fit (issue #13): a NaN weight, another set-up's fit
+    of the same shape under this entry's name, another shape; said in one line on stderr,
+    refitted, and the result is a clean cache's."""
+    monkeypatch.setenv("FTAIC_CACHE_DIR", str(tmp_path))
+    original = fitted_camera_model(ROBOT, SMALL)
+    path = cache_path(SMALL)
+    if wrong == "nan_alpha":
+        alpha = original.alpha.copy()
+        alpha[0, 0] = np.nan
+        dataclasses.replace(original, alpha=alpha).save(path, SMALL.cache_key())
+    else:
+        other = GPSettings(n_points=40 if wrong == "other_settings" else 41, restarts=0, seed=9)
+        fitted_camera_model(ROBOT, other)
+        shutil.copy(cache_path(other), path)
+    capfd.readouterr()
+    calls = count_fits(monkeypatch)
+    refitted = fitted_camera_model(ROBOT, SMALL)
+    assert calls == [1]
+    err = capfd.readouterr().err
+    assert err.count("\n") == 1 and "is refitted" in err
+    assert_same_model(refitted, original)

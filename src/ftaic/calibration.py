@@ -36,6 +36,7 @@ from ftaic.diagnosis.calibration import (
     THRESHOLD_KEY,
     cached_calibration_path,
     calibration_key,
+    calibration_problem,
     calibration_seeds,
     healthy_scenario,
     load_calibration,
@@ -239,18 +240,25 @@ def calibration_for(
     """The scenario's calibration: its file, else the disk cache, else computed and cached."""
     if scenario.fdi.calibration is not None:
         cal, meta = load_calibration(scenario.fdi.calibration)
-        if meta.get("key") != calibration_key(scenario):
+        problem = calibration_problem(cal, meta, scenario)
+        if problem is not None:
             raise ConfigError(
-                f"fdi.calibration: {scenario.fdi.calibration} was made for another set-up "
-                f"(scenario {meta.get('scenario')!r}); recalibrate with `ftaic calibrate`"
+                f"fdi.calibration: {scenario.fdi.calibration} is not this scenario's: "
+                f"{problem}; recalibrate with `ftaic calibrate`"
             )
         return cal
     path = cached_calibration_path(scenario)
     if path.exists():
         try:
-            return load_calibration(path)[0]
+            cal, meta = load_calibration(path)
         except ConfigError:
             pass  # a corrupt cache entry is recomputed
+        else:
+            problem = calibration_problem(cal, meta, scenario)
+            if problem is None:
+                return cal
+            if announce:  # a readable entry that is not this scenario's: said, recomputed
+                announce(f"the cached calibration {path.name} is not this scenario's ({problem})")
     if announce:
         announce(
             f"calibrating the detector on {scenario.fdi.calibration_runs} + "

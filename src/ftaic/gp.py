@@ -24,6 +24,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
 import zipfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -210,11 +211,14 @@ class GPCameraModel:
             log_marginal_likelihood=float(reg.log_marginal_likelihood_value_),
         )
 
-    def save(self, path: Path) -> None:
+    def save(self, path: Path, key: str = "") -> None:
+        """Write the fit to ``path``, with the cache ``key`` of its settings (checked on
+        load from the cache, :func:`fitted_camera_model`)."""
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + f".tmp{os.getpid()}.npz")
         np.savez(
             tmp,
+            key=np.array(key),
             x_train=self.x_train,
             alpha=self.alpha,
             theta=self.theta,
@@ -241,6 +245,26 @@ class GPCameraModel:
             )
 
 
+def model_problem(model: GPCameraModel, robot: Robot, settings: GPSettings) -> str | None:
+    """Why a loaded GP is not a fit of ``settings`` for ``robot`` (None: it may be): the
+    shapes of its arrays (N training points of n joints, m outputs) and finite values,
+    positive variances and scales."""
+    N, n, m = settings.n_points, robot.n, robot.task_dim
+    shapes = {"x_train": (N, n), "alpha": (N, m), "theta": (n,), "y_mean": (m,), "y_scale": (m,)}
+    for name, shape in shapes.items():
+        if getattr(model, name).shape != shape:
+            return f"its {name} is {getattr(model, name).shape}, expected {shape}"
+    values = [model.x_train, model.alpha, model.theta, model.y_mean, model.y_scale,
+              np.array([model.signal_var, model.noise_var])]  # fmt: skip
+    if not all(np.isfinite(v).all() for v in values):
+        return "it holds non-finite values"
+    if model.signal_var <= 0 or model.noise_var < 0 or (model.theta <= 0).any() or (
+        model.y_scale <= 0
+    ).any():
+        return "its variances or length scales are not positive"
+    return None
+
+
 def cache_dir() -> Path:
     """``$FTAIC_CACHE_DIR`` or ``~/.cache/ftaic``."""
     env = os.environ.get("FTAIC_CACHE_DIR")
@@ -254,13 +278,23 @@ def fitted_camera_model(
     path = cache_dir() / "gp" / f"{settings.cache_key()}.npz"
     if use_cache and path.exists():
         try:
-            return GPCameraModel.load(path)
+            model = GPCameraModel.load(path)
+            with np.load(path) as data:  # an entry of an earlier version has no key
+                stored = str(data["key"]) if "key" in data.files else settings.cache_key()
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
             pass  # a corrupt (empty, truncated, garbage) cache entry is refitted and overwritten
+        else:
+            problem = model_problem(model, robot, settings)
+            if stored != settings.cache_key():
+                problem = "it was fitted for other settings"
+            if problem is None:
+                return model
+            # a readable entry that is not this fit (another set-up's, a NaN weight): said
+            print(f"ftaic: the cached GP {path.name} is refitted: {problem}", file=sys.stderr)
     x, y = training_data(robot, settings)
     model = GPCameraModel.fit(x, y, restarts=settings.restarts, seed=settings.seed)
     if use_cache:
-        model.save(path)
+        model.save(path, settings.cache_key())
     return model
 
 

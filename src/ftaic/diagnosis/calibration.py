@@ -158,5 +158,41 @@ def load_calibration(path: str | Path) -> tuple[Calibration, dict]:
     return Calibration(moments, meta["levels"], meta["union_level"], scales, level), meta
 
 
+def _test_widths(s: Scenario) -> dict[str, int]:
+    """Channels of each test the scenario runs (the camera's only with a camera)."""
+    from ftaic.robots import ROBOT_DIMS
+
+    n, m = ROBOT_DIMS[s.robot.model]
+    camera = s.sensors.camera.model != "none"
+    widths = {"controller": 2 * n + (m if camera else 0), "proprioceptive": 2 * n, "visual": m}
+    return {t: widths[t] for t in s.fdi.tests if camera or t != "visual"}
+
+
+def calibration_problem(cal: Calibration, meta: dict, s: Scenario) -> str | None:
+    """Why a loaded calibration is not ``s``'s (None: it is): its recorded key, each test's
+    moments (steps × channels, finite), the sequential test's scales and level."""
+    if meta.get("key") != calibration_key(s):
+        return f"it was made for another set-up (scenario {meta.get('scenario')!r})"
+    rows = 1 if s.fdi.moments == "static" else s.n_steps
+    for test, d in _test_widths(s).items():
+        m = cal.moments.get(test)
+        if m is None:
+            return f"it has no moments for the {test} test"
+        if m.mean.shape != (rows, d) or m.cov.shape != (rows, d, d):
+            return f"its {test} moments are {m.mean.shape}, expected {(rows, d)}"
+        if not (np.isfinite(m.mean).all() and np.isfinite(m.cov).all()):
+            return f"its {test} moments are not finite"
+        scale = cal.scales.get(test)
+        if s.fdi.detector == "sequential" and (
+            scale is None or scale.shape != (len(s.fdi.sequential.drifts) + 1, d)
+            or not np.isfinite(scale).all()
+        ):
+            return f"its {test} test has no valid sequential scales"
+    levels = [cal.union_level, cal.sequential_level, *cal.levels.values()]
+    if not all(np.isfinite(levels)):
+        return "its levels are not finite"
+    return None
+
+
 def cached_calibration_path(s: Scenario) -> Path:
     return cache_dir() / "calibration" / f"{calibration_key(s)}.npz"
