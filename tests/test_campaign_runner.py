@@ -188,3 +188,17 @@ def test_resume_refuses_an_edited_base_scenario_naming_it(tmp_path):
     assert edited.stderr.count("\n") == 1 and "scenario of variant uaic_dyn" in edited.stderr
     assert "campaign file" not in edited.stderr  # the campaign file itself did not change
     assert len(pd.read_parquet(out / "trials.parquet")) == 3 * 2  # nothing was added
+
+
+def test_a_damaged_calibration_file_is_recomputed_on_resume(six, tmp_path):
+    """The campaign's calibration is written to a temporary name and renamed; one damaged
+    anyway (a truncated file) is recomputed, not a traceback: the table is the same."""
+    _, full = six
+    _run(tmp_path, "cut", 2, workers=1)
+    saved = list((tmp_path / "cut" / "calibration").glob("*.pkl"))
+    assert saved
+    for path in saved:
+        path.write_bytes(path.read_bytes()[:100])
+    df = _run(tmp_path, "cut", 3, workers=1, resume=True)
+    pd.testing.assert_frame_equal(df, full[full.trial < 3].reset_index(drop=True))
+    assert not list((tmp_path / "cut" / "calibration").glob("*.tmp*"))

@@ -310,6 +310,23 @@ def run_campaign(
     return df
 
 
+def _write_atomic(path: Path, data: bytes) -> None:
+    """Write to a temporary name, then rename: a killed run leaves the old file or none."""
+    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def _load_calibration(path: Path) -> VariantCalibration | None:
+    """A variant's saved calibration; None (recomputed) when the file is damaged."""
+    try:
+        vc = pickle.loads(path.read_bytes())
+    except (pickle.UnpicklingError, EOFError, AttributeError, ImportError, IndexError,
+            TypeError, ValueError):  # fmt: skip
+        return None
+    return vc if isinstance(vc, VariantCalibration) else None
+
+
 def _calibrations(
     campaign: Campaign, out: Path, executor: _Local | _Dask, progress: Progress | None
 ) -> dict[str, VariantCalibration | None]:
@@ -320,8 +337,9 @@ def _calibrations(
     jobs = {}
     for key, name in wanted.items():
         path = out / "calibration" / f"{key}.pkl"
-        if path.exists():
-            found[key] = pickle.loads(path.read_bytes())
+        loaded = _load_calibration(path) if path.exists() else None
+        if loaded is not None:
+            found[key] = loaded
         else:
             jobs[executor.submit(_calibrate_job, campaign, name)] = key
     done = len(found)
@@ -330,7 +348,7 @@ def _calibrations(
     for fut in executor.as_completed(list(jobs)):
         key = jobs[fut]
         found[key] = fut.result()
-        (out / "calibration" / f"{key}.pkl").write_bytes(pickle.dumps(found[key]))
+        _write_atomic(out / "calibration" / f"{key}.pkl", pickle.dumps(found[key]))
         done += 1
         if progress:
             progress("calibration", done, len(wanted))
