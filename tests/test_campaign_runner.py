@@ -202,3 +202,37 @@ def test_a_damaged_calibration_file_is_recomputed_on_resume(six, tmp_path):
     df = _run(tmp_path, "cut", 3, workers=1, resume=True)
     pd.testing.assert_frame_equal(df, full[full.trial < 3].reset_index(drop=True))
     assert not list((tmp_path / "cut" / "calibration").glob("*.tmp*"))
+
+
+def _session(sid: int) -> list[int]:
+    """The live processes of session ``sid`` (zombies aside), from /proc."""
+    alive = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[3]) == sid and fields[0] != "Z":  # fields: state, ppid, pgrp, session
+            alive.append(int(stat.parent.name))
+    return alive
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_no_worker_outlives_the_killed_campaign(tmp_path, sig):
+    """SIGKILL or SIGTERM of the campaign's own process (not its group): no process of the
+    campaign is alive 5 s later (issue #13); SIGTERM is handled as Ctrl-C."""
+    out = tmp_path / "killed"
+    proc = _cli(out, "--workers", "2", "--trials", str(FULL))
+    deadline = time.time() + 240
+    while not list((out / "parts").glob("part-*.parquet")):
+        assert proc.poll() is None, proc.communicate()
+        assert time.time() < deadline, "no part written"
+        time.sleep(0.01)
+    assert len(_session(proc.pid)) >= 3  # the campaign and its 2 workers
+    os.kill(proc.pid, sig)
+    _, err = proc.communicate(timeout=60)
+    if sig == signal.SIGTERM:
+        assert proc.returncode == 130 and "--resume" in err, err
+    time.sleep(5)
+    assert _session(proc.pid) == []

@@ -15,6 +15,7 @@ import hashlib
 import json
 import os
 import pickle
+import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -106,14 +107,29 @@ def _trials_job(
 # -- executors ---------------------------------------------------------------------------
 
 
+def _exit_with_parent(parent: int, period: float = 0.5) -> None:
+    """In a worker: exit when the campaign's process is gone (killed, SIGKILL included: the
+    worker is then re-parented), checked every ``period`` s by a daemon thread."""
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(period)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="exit-with-parent").start()
+
+
 class _Local:
-    """Processes on this machine (fork: the parent's imports and numba cache are shared)."""
+    """Processes on this machine (fork: the parent's imports and numba cache are shared);
+    they exit when this process dies (:func:`_exit_with_parent`)."""
 
     def __init__(self, workers: int) -> None:
         import multiprocessing as mp
 
         self.workers = workers
-        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"))
+        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"),
+                                        initializer=_exit_with_parent, initargs=(os.getpid(),))  # fmt: skip
 
     def submit(self, fn, *args) -> Future:  # noqa: ANN001
         return self.pool.submit(fn, *args)

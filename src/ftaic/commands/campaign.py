@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -10,6 +11,11 @@ import typer
 
 from ftaic.commands.common import check_out, make_out_dir, progress_bar
 from ftaic.errors import FtaicError
+
+
+def _terminate_as_interrupt(signum: int, frame: object) -> None:
+    """SIGTERM is handled as Ctrl-C: finished trials are kept, the run can be resumed."""
+    raise KeyboardInterrupt
 
 
 def campaign(
@@ -56,6 +62,7 @@ def campaign(
                 tasks[phase] = bar.add_task(phase, total=total)
             bar.update(tasks[phase], completed=done, total=total)
 
+        previous = signal.signal(signal.SIGTERM, _terminate_as_interrupt)
         try:
             df = run_campaign(c, out, workers=workers, dask=dask, resume=resume, progress=show)
             wall = time.perf_counter() - start
@@ -69,6 +76,8 @@ def campaign(
                 err=True,
             )
             raise typer.Exit(130) from None
+        finally:
+            signal.signal(signal.SIGTERM, previous)
     failed = int((df["status"] != "ok").sum())
     typer.echo(
         f"wrote {out / 'trials.parquet'} ({df['trial'].nunique()} trials x "
