@@ -236,3 +236,29 @@ def test_no_worker_outlives_the_killed_campaign(tmp_path, sig):
         assert proc.returncode == 130 and "--resume" in err, err
     time.sleep(5)
     assert _session(proc.pid) == []
+
+
+def test_two_campaigns_on_one_dask_scheduler_each_equal_their_local_run(tmp_path):
+    """Two copies of one campaign file in two folders, each beside its own base scenario (the
+    same variant names, the same file text, different set-ups) on one scheduler with a worker
+    process (issue #13): each campaign's rows are its own local run's. Before, the worker kept
+    the first campaign's set-ups (calibration included) under the file's hash."""
+    dd = pytest.importorskip("dask.distributed")
+    healthy = (TINY.parent / "../../scenarios/paper_healthy.toml").resolve().read_text()
+    text = TINY.read_text().replace('base = "../../scenarios/paper_healthy.toml"',
+                                    'base = "base.toml"')  # fmt: skip
+    specs = []
+    for name, sigma in (("a", "0.001"), ("b", "0.003")):
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / "base.toml").write_text(healthy.replace("sigma = 0.001", f"sigma = {sigma}", 1))
+        (folder / "campaign.toml").write_text(text)
+        specs.append(load_campaign(folder / "campaign.toml").with_trials(3))
+    with dd.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                         dashboard_address=None) as cluster:  # fmt: skip
+        shared = [run_campaign(c, tmp_path / f"dask{i}", dask=cluster.scheduler_address)
+                  for i, c in enumerate(specs)]  # fmt: skip
+    local = [run_campaign(c, tmp_path / f"local{i}", workers=1) for i, c in enumerate(specs)]
+    for got, expected in zip(shared, local, strict=True):
+        pd.testing.assert_frame_equal(got, expected)
+    assert not shared[0].equals(shared[1])  # the two set-ups do differ

@@ -185,7 +185,11 @@ class _Dask:
         return iter(dask_completed(futures))
 
     def share(self, value: Any) -> Any:
-        return self.client.scatter(value, broadcast=True)
+        """``value`` on every worker, under a key of its content: scattered as a dict, its
+        keys (the variant names) would be the cluster-wide keys, and a second campaign with
+        the same variant names on the same scheduler would read the first one's data."""
+        (future,) = self.client.scatter([value], broadcast=True, hash=True)
+        return future
 
     def close(self, cancel: bool = False) -> None:
         if cancel:
