@@ -262,3 +262,40 @@ def test_two_campaigns_on_one_dask_scheduler_each_equal_their_local_run(tmp_path
     for got, expected in zip(shared, local, strict=True):
         pd.testing.assert_frame_equal(got, expected)
     assert not shared[0].equals(shared[1])  # the two set-ups do differ
+
+
+def _campaign_cli(out: Path, *extra: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "ftaic", "campaign", str(TINY), "--out", str(out), *extra]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=300,
+                          env=None if env is None else {**os.environ, **env})  # fmt: skip
+
+
+def test_a_damaged_part_on_resume_is_named_with_the_fix(tmp_path):
+    """A part cut short outside ftaic (a copy, a full disk): --resume says which and how to
+    go on in one line, exit 2; following the advice completes the table."""
+    out = tmp_path / "out"
+    assert _campaign_cli(out, "--trials", "8", "--workers", "1").returncode == 0
+    part = sorted((out / "parts").glob("part-*.parquet"))[1]
+    part.write_bytes(part.read_bytes()[:200])
+    res = _campaign_cli(out, "--trials", "8", "--workers", "1", "--resume")
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert part.name in res.stderr and f"rm {part}" in res.stderr
+    part.unlink()
+    again = _campaign_cli(out, "--trials", "8", "--workers", "1", "--resume")
+    assert again.returncode == 0, again.stderr
+    assert len(pd.read_parquet(out / "trials.parquet")) == 8 * 2
+
+
+def test_a_bad_dask_address_is_one_line(tmp_path):
+    res = _campaign_cli(tmp_path / "out", "--trials", "2", "--dask", "foo://bar")
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert "--dask" in res.stderr and "foo://bar" in res.stderr
+
+
+def test_a_scheduler_without_workers_is_said_after_the_timeout(tmp_path):
+    dd = pytest.importorskip("dask.distributed")
+    with dd.LocalCluster(n_workers=0, processes=True, dashboard_address=None) as cluster:
+        res = _campaign_cli(tmp_path / "out", "--trials", "2", "--dask",
+                            cluster.scheduler_address, env={"FTAIC_DASK_WORKER_TIMEOUT": "2"})  # fmt: skip
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert "no worker joined" in res.stderr and "dask worker" in res.stderr

@@ -169,12 +169,27 @@ class _Dask:
         else:
             try:
                 self.client = Client(address, timeout=10)
-            except OSError as exc:
+            except (OSError, ValueError, TypeError) as exc:  # unreachable, or no address
+                reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
                 raise ConfigError(
-                    f"--dask: cannot reach the scheduler at {address!r} ({exc}); start one with "
-                    "`dask scheduler` or use --dask local:N"
+                    f"--dask: cannot reach a scheduler at {address!r} ({reason}); give "
+                    "tcp://host:port of a running `dask scheduler`, or local:N"
                 ) from None
+            self._wait_for_a_worker(address)
         self.workers = len(self.client.scheduler_info().get("workers", {})) or 1
+
+    def _wait_for_a_worker(self, address: str) -> None:
+        """A scheduler without workers would leave the campaign waiting without a word: wait
+        ``FTAIC_DASK_WORKER_TIMEOUT`` s (default 60) for one, then say so."""
+        timeout = float(os.environ.get("FTAIC_DASK_WORKER_TIMEOUT", "60"))
+        try:
+            self.client.wait_for_workers(1, timeout=timeout)
+        except (TimeoutError, OSError):
+            self.client.close()
+            raise ConfigError(
+                f"--dask: no worker joined the scheduler at {address} within {timeout:g} s; "
+                f"start one with `dask worker {address}`"
+            ) from None
 
     def submit(self, fn, *args):  # noqa: ANN001
         return self.client.submit(fn, *args, pure=False)
@@ -207,10 +222,19 @@ def _part_name(indices: list[int]) -> str:
 
 
 def finished_trials(out: Path) -> set[int]:
-    """Trials whose rows are in the part files (every variant of a trial is in one part)."""
+    """Trials whose rows are in the part files (every variant of a trial is in one part); a
+    part that cannot be read (damaged outside ftaic: parts are renamed into place whole) is
+    a ConfigError naming it and the fix."""
     done: set[int] = set()
     for part in sorted((out / "parts").glob("part-*.parquet")):
-        done.update(int(i) for i in pd.read_parquet(part, columns=["trial"])["trial"].unique())
+        try:
+            trials = pd.read_parquet(part, columns=["trial"])["trial"]
+        except (OSError, ValueError, pa.ArrowException) as exc:
+            raise ConfigError(
+                f"--resume: {part} is damaged ({str(exc).splitlines()[0]}); delete it "
+                f"(`rm {part}`: its trials are run again) and run the same command"
+            ) from None
+        done.update(int(i) for i in trials.unique())
     return done
 
 
