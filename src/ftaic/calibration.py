@@ -46,6 +46,7 @@ from ftaic.diagnosis.fdi import Calibration
 from ftaic.diagnosis.moments import MomentAccumulator
 from ftaic.diagnosis.sequential import scales_from_maxima
 from ftaic.errors import ConfigError
+from ftaic.gp import write_to_cache
 from ftaic.sim.build import RunSetup, build_run
 from ftaic.sim.dispatch import run
 from ftaic.sim.result import SimulationResult
@@ -265,7 +266,7 @@ def calibration_for(
             f"{scenario.fdi.threshold_runs} healthy runs (cached in {path.parent})"
         )
     cal, meta = calibrate(scenario, progress=progress, reference=reference)
-    save_calibration(cal, meta, path)
+    write_to_cache(lambda: save_calibration(cal, meta, path), "calibration")
     return cal
 
 

@@ -26,6 +26,7 @@ import json
 import os
 import sys
 import zipfile
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -271,6 +272,17 @@ def cache_dir() -> Path:
     return Path(env) if env else Path.home() / ".cache" / "ftaic"
 
 
+def write_to_cache(write: Callable[[], None], what: str) -> None:
+    """Run a cache write; a cache that cannot be written (read-only, under a regular file,
+    a full disk) is said in one line on stderr and the result is used uncached."""
+    try:
+        write()
+    except OSError as exc:
+        print(f"ftaic: the {what} is not cached: cannot write to {cache_dir()} "
+              f"({exc.strerror or exc}); set FTAIC_CACHE_DIR to a writable folder",
+              file=sys.stderr)  # fmt: skip
+
+
 def fitted_camera_model(
     robot: Robot, settings: GPSettings, use_cache: bool = True
 ) -> GPCameraModel:
@@ -294,7 +306,7 @@ def fitted_camera_model(
     x, y = training_data(robot, settings)
     model = GPCameraModel.fit(x, y, restarts=settings.restarts, seed=settings.seed)
     if use_cache:
-        model.save(path, settings.cache_key())
+        write_to_cache(lambda: model.save(path, settings.cache_key()), "GP camera model")
     return model
 
 

@@ -45,6 +45,7 @@ def calibrate(
         cached_calibration_path,
         save_calibration,
     )
+    from ftaic.gp import write_to_cache
 
     counts = {"calibration_runs": runs}
     if threshold_runs is not None:
@@ -63,7 +64,7 @@ def calibrate(
         save_calibration(cal, meta, out)
     except OSError as exc:
         raise FtaicError(f"--out: cannot write {out} ({exc.strerror or exc})") from None
-    save_calibration(cal, meta, cached_calibration_path(s))
+    write_to_cache(lambda: save_calibration(cal, meta, cached_calibration_path(s)), "calibration")
     typer.echo(
         f"wrote {out}: moments ({s.fdi.moments}) from {runs} healthy runs; largest run-level "
         f"statistic max d2/n_r = {cal.union_level:.3g} over {s.fdi.threshold_runs} more runs"
