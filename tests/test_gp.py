@@ -384,3 +384,25 @@ def test_a_readable_but_wrong_cache_entry_is_said_and_refitted(
     err = capfd.readouterr().err
     assert err.count("\n") == 1 and "is refitted" in err
     assert_same_model(refitted, original)
+
+
+def test_a_killed_writers_temporary_is_removed_and_a_live_ones_kept(
+    tmp_path, monkeypatch, single_thread_blas
+):
+    """Issue #13: the ``*.npz.tmp<pid>.npz`` a killed process left in the cache goes at the
+    next write there; one of a live process (this one) stays."""
+    import subprocess
+    import sys
+
+    monkeypatch.setenv("FTAIC_CACHE_DIR", str(tmp_path))
+    folder = tmp_path / "gp"
+    folder.mkdir()
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()  # fmt: skip
+    stale = folder / f"entry.npz.tmp{gone}.npz"
+    live = folder / f"entry.npz.tmp{os.getpid()}.npz"
+    other = folder / f"notes.tmp{gone}"  # not ftaic's naming: never touched
+    for path in (stale, live, other):
+        path.write_bytes(b"partial")
+    fitted_camera_model(ROBOT, SMALL)
+    assert not stale.exists() and live.exists() and other.exists()

@@ -216,6 +216,7 @@ class GPCameraModel:
         """Write the fit to ``path``, with the cache ``key`` of its settings (checked on
         load from the cache, :func:`fitted_camera_model`)."""
         path.parent.mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(path.parent)
         tmp = path.with_name(path.name + f".tmp{os.getpid()}.npz")
         np.savez(
             tmp,
@@ -270,6 +271,23 @@ def cache_dir() -> Path:
     """``$FTAIC_CACHE_DIR`` or ``~/.cache/ftaic``."""
     env = os.environ.get("FTAIC_CACHE_DIR")
     return Path(env) if env else Path.home() / ".cache" / "ftaic"
+
+
+def remove_stale_temporaries(folder: Path) -> None:
+    """Remove the temporaries ``<name>.npz.tmp<pid>.npz`` that ftaic's writers leave when
+    killed mid-write, of processes that are gone; a live writer's are left alone."""
+    import re
+
+    for tmp in folder.glob("*.npz.tmp*.npz"):
+        match = re.fullmatch(r".+\.npz\.tmp(\d+)\.npz", tmp.name)
+        if match is None:
+            continue
+        try:
+            os.kill(int(match.group(1)), 0)
+        except ProcessLookupError:
+            tmp.unlink(missing_ok=True)
+        except (PermissionError, OverflowError):
+            continue  # alive (another user's), or not a pid
 
 
 def write_to_cache(write: Callable[[], None], what: str) -> None:

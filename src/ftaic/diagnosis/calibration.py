@@ -30,7 +30,7 @@ import numpy as np
 from ftaic.diagnosis.fdi import Calibration
 from ftaic.diagnosis.moments import ResidualMoments
 from ftaic.errors import ConfigError
-from ftaic.gp import cache_dir
+from ftaic.gp import cache_dir, remove_stale_temporaries
 from ftaic.scenario import Scenario
 
 CALIBRATION_ENTROPY = 20_210_604  # fixed: calibration never shares a stream with a run
@@ -128,6 +128,7 @@ def save_calibration(cal: Calibration, meta: dict, path: Path) -> None:
         runs_by_test={n: m.runs for n, m in cal.moments.items()},
     )
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+    remove_stale_temporaries(path.parent)
     tmp = path.with_name(path.name + f".tmp{os.getpid()}.npz")
     np.savez(tmp, **arrays)  # type: ignore[arg-type]
     os.replace(tmp, path)
