@@ -331,3 +331,28 @@ def test_main_exits_0_on_success_in_process(capsys, tmp_path, short):
     assert "wrote" in capsys.readouterr().out
     _, rows = _rows(tmp_path / "o" / "trajectory.csv")
     assert len(rows) == 5
+
+
+def test_a_run_that_goes_non_finite_says_so_with_exit_code_3(tmp_path):
+    """Issue #13: a run whose state or belief turns non-finite (a velocity bias of 1e200) is
+    never a quiet exit 0: one line, exit 3, the outputs written with `non_finite_time`."""
+    s = load_scenario(SCENARIOS / "paper_healthy.toml").updated({
+        "simulation": {"duration": 0.5},
+        "targets": [{"t": 0.0, "q": [-0.2, 0.5]}],
+        "sensors": {"camera": {"model": "exact"}},
+        "faults": [{"sensor": "velocity", "kind": "bias", "channels": [0], "value": 1e200,
+                    "t_start": 0.2}],
+    })  # fmt: skip
+    path = tmp_path / "blowup.toml"
+    path.write_text(s.to_toml())
+    res = run_cli("simulate", str(path), "--out", str(tmp_path / "out"), cwd=tmp_path)
+    assert res.returncode == 3, res.stderr
+    last = res.stderr.splitlines()[-1]  # (numpy's overflow warnings may come before it)
+    assert res.stderr.count("error:") == 1 and last.startswith("error: the run went non-finite")
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert 0.2 <= summary["non_finite_time"] < 0.25
+    healthy = tmp_path / "healthy.toml"
+    healthy.write_text(s.updated({"faults": []}).to_toml())
+    ok = run_cli("simulate", str(healthy), "--out", str(tmp_path / "ok"), cwd=tmp_path)
+    assert ok.returncode == 0, ok.stderr
+    assert json.loads((tmp_path / "ok" / "summary.json").read_text())["non_finite_time"] is None

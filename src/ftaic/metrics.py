@@ -135,6 +135,16 @@ def run_divergence(result: SimulationResult, lower: Array, upper: Array) -> str:
     return divergence_reason(result.q, result.dq, result.goal, lower, upper, end_steps)
 
 
+def non_finite_step(result: SimulationResult) -> int | None:
+    """The first step at which the arm's state (q, q̇) or the belief (μ_q, μ_q̇) is not
+    finite, None if there is none (a single run)."""
+    arrays = [a for a in (result.q, result.dq, result.mu_q, result.mu_dq) if a.size]
+    bad = np.zeros(len(result.t), dtype=bool)
+    for a in arrays:
+        bad |= ~np.isfinite(a).all(axis=-1)
+    return int(np.argmax(bad)) if bad.any() else None
+
+
 def summary(result: SimulationResult) -> dict:
     """The ``summary.json`` fields of docs/conventions.md#output-files (FDI fields filled in
     by the FDI layer)."""
@@ -142,6 +152,7 @@ def summary(result: SimulationResult) -> dict:
 
     e_ss = steady_state_error(result)
     e_belief = steady_state_belief_error(result)
+    k_bad = non_finite_step(result)
     return {
         "scenario": result.scenario_name,
         "controller": result.controller,
@@ -158,4 +169,6 @@ def summary(result: SimulationResult) -> dict:
         "false_alarms": None,
         "wall_time_s": result.wall_time_s,
         "ftaic_version": __version__,
+        # the first time the arm's state or the belief is not finite; null: never
+        "non_finite_time": None if k_bad is None else float(result.t[k_bad]),
     }

@@ -99,6 +99,13 @@ def simulate(
         + (", response.png" if plot else "")
         + f" ({result.wall_time_s:.1f} s)"
     )
+    if sm["non_finite_time"] is not None:  # never a quiet "no detection" (exit code 3)
+        typer.echo(
+            f"error: the run went non-finite at t = {sm['non_finite_time']:g} s (the arm's "
+            "state or the belief); its outputs are written, summary.json non_finite_time",
+            err=True,
+        )
+        raise typer.Exit(3)
 
 
 def _calibration_if_needed(s, source: str, reference: bool = False):
