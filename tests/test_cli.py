@@ -356,3 +356,32 @@ def test_a_run_that_goes_non_finite_says_so_with_exit_code_3(tmp_path):
     ok = run_cli("simulate", str(healthy), "--out", str(tmp_path / "ok"), cwd=tmp_path)
     assert ok.returncode == 0, ok.stderr
     assert json.loads((tmp_path / "ok" / "summary.json").read_text())["non_finite_time"] is None
+
+
+def test_a_file_size_limit_leaves_no_file_cut_short(tmp_path):
+    """Issue #13: trajectory.csv cut mid-row by a file-size limit (a full disk alike). Every
+    output goes to a temporary name and is renamed: the run fails in one line (exit 2),
+    leaving no cut file and no temporary behind."""
+    import resource
+
+    s = load_scenario(SCENARIOS / "paper_healthy.toml").updated({
+        "simulation": {"duration": 0.5},
+        "targets": [{"t": 0.0, "q": [-0.2, 0.5]}],
+        "sensors": {"camera": {"model": "exact"}},
+    })  # fmt: skip
+    path = tmp_path / "short.toml"
+    path.write_text(s.to_toml())
+    out = tmp_path / "out"
+    limit = 64 * 1024  # trajectory.csv of 500 steps is ~150 kB
+
+    def small_files() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    env = dict(os.environ, FTAIC_CACHE_DIR=str(tmp_path / "cache"))
+    res = subprocess.run([sys.executable, "-m", "ftaic", "simulate", str(path), "--out", str(out)],
+                         capture_output=True, text=True, env=env, timeout=120,
+                         preexec_fn=small_files)  # fmt: skip
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.count("\n") == 1 and "cannot write into" in res.stderr
+    assert not (out / "trajectory.csv").exists() and not (out / "summary.json").exists()
+    assert not [p for p in out.iterdir() if ".tmp" in p.name]

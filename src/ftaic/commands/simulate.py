@@ -18,6 +18,7 @@ from ftaic.commands.common import (
     name_source,
     progress_bar,
     show_warning,
+    write_atomically,
 )
 from ftaic.errors import ConfigError, FtaicError
 
@@ -78,18 +79,22 @@ def simulate(
             raise ConfigError(name_source(str(exc), str(scenario))) from None
     make_out_dir(out)
     try:
-        result.to_frame(every).to_csv(out / "trajectory.csv", index=False, float_format="%.10g")
+        frame = result.to_frame(every)
+        write_atomically(out / "trajectory.csv",
+                         lambda p: frame.to_csv(p, index=False, float_format="%.10g"))  # fmt: skip
         sm = summary(result)
         if s.fdi.enabled:
             from ftaic.diagnosis.evaluation import fdi_summary
 
             sm.update(fdi_summary(result, s))
-        (out / "summary.json").write_text(json.dumps(sm, indent=2) + "\n")
-        (out / "scenario.toml").write_text(s.to_toml())
+        text = json.dumps(sm, indent=2) + "\n"
+        write_atomically(out / "summary.json", lambda p: p.write_text(text))
+        write_atomically(out / "scenario.toml", lambda p: p.write_text(s.to_toml()))
         if plot:
             from ftaic.plotting import plot_response
 
-            plot_response(result, out / "response.png", [f.t_start for f in s.faults])
+            faults = [f.t_start for f in s.faults]
+            write_atomically(out / "response.png", lambda p: plot_response(result, p, faults))
     except OSError as exc:
         raise FtaicError(
             f"--out: cannot write into {out} ({exc.strerror or exc}); choose another folder"
