@@ -148,6 +148,11 @@ class _Local:
                 p.terminate()
 
 
+#: errors of a task that mean its worker was lost, not that the task failed
+LOST = frozenset({"KilledWorker", "CommClosedError", "FutureCancelledError",
+                  "FuturesCancelledError", "CancelledError"})  # fmt: skip
+
+
 class _Dask:
     """A Dask distributed client: ``local:N`` starts a LocalCluster of N processes."""
 
@@ -195,9 +200,40 @@ class _Dask:
         return self.client.submit(fn, *args, pure=False)
 
     def as_completed(self, futures: list) -> Iterator:
-        from dask.distributed import as_completed as dask_completed
+        """The futures as they finish; a cluster left without workers for
+        ``FTAIC_DASK_WORKER_TIMEOUT`` s (a worker lost), or a task lost with its worker, is a
+        one-line ConfigError: the finished trials are kept, ``--resume`` continues."""
+        from dask.distributed import wait
 
-        return iter(dask_completed(futures))
+        timeout = float(os.environ.get("FTAIC_DASK_WORKER_TIMEOUT", "60"))
+        pending, alone_since = set(futures), None
+        while pending:
+            try:
+                done, pending = wait(pending, timeout=1.0, return_when="FIRST_COMPLETED")
+            except TimeoutError:  # nothing finished within the second
+                done = set()
+            except Exception as exc:  # futures cancelled with the lost worker
+                if type(exc).__name__ not in LOST:
+                    raise
+                raise self._lost(type(exc).__name__) from None
+            for fut in done:
+                if fut.status == "cancelled":  # forgotten with its worker
+                    raise self._lost("a task was cancelled")
+                if fut.status == "error" and type(fut.exception()).__name__ in LOST:
+                    raise self._lost(type(fut.exception()).__name__)
+                yield fut
+            if self.client.scheduler_info().get("workers"):
+                alone_since = None
+            elif alone_since is None:
+                alone_since = time.monotonic()
+            elif time.monotonic() - alone_since > timeout:
+                raise self._lost(f"no worker for {timeout:g} s")
+
+    def _lost(self, what: str) -> ConfigError:
+        return ConfigError(
+            f"--dask: the cluster lost its workers ({what}); the finished trials are kept: "
+            "start a worker (`dask worker ADDRESS`) and run the same command with --resume"
+        )
 
     def share(self, value: Any) -> Any:
         """``value`` on every worker, under a key of its content: scattered as a dict, its
@@ -345,7 +381,7 @@ def run_campaign(
             finished += len(indices)
             if progress:
                 progress("trials", finished, total)
-    except KeyboardInterrupt:
+    except BaseException:  # Ctrl-C, a lost cluster: the finished parts are kept
         executor.close(cancel=True)
         raise
     executor.close()
