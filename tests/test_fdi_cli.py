@@ -191,26 +191,18 @@ def test_simulate_runs_the_sequential_test_end_to_end(tmp_path):
         assert "controller__scales" in data.files
 
 
-def test_a_cache_that_cannot_be_written_is_said_and_the_results_are_a_clean_caches(tmp_path):
-    """FTAIC_CACHE_DIR under a regular file (as a read-only cache, but root cannot be kept
-    out of a folder): `simulate` says in one line that nothing is cached, exits 0, and its
-    results are those of a run with a working cache (issue #13)."""
+def test_a_cache_folder_under_a_regular_file_is_refused_before_any_work(tmp_path):
+    """FTAIC_CACHE_DIR under a regular file (issue #13): one line naming the file and the
+    fix, exit 2, before the run (before: a traceback after the calibration, its work lost)."""
     scenario = _short_detected_scenario(tmp_path)
-    clean = _run(["simulate", str(scenario), "--out", str(tmp_path / "clean")], tmp_path)
-    assert clean.returncode == 0, clean.stderr
     blocker = tmp_path / "a_file"
     blocker.write_text("")
     env = dict(os.environ, FTAIC_CACHE_DIR=str(blocker / "cache"))
-    res = subprocess.run([sys.executable, "-m", "ftaic", "simulate", str(scenario), "--out",
-                          str(tmp_path / "uncached")], capture_output=True, text=True, env=env,
-                         timeout=600)  # fmt: skip
-    assert res.returncode == 0, res.stderr
-    said = [line for line in res.stderr.splitlines() if "is not cached" in line]
-    assert len(said) == 1 and "FTAIC_CACHE_DIR" in said[0]
-    a = json.loads((tmp_path / "clean" / "summary.json").read_text())
-    b = json.loads((tmp_path / "uncached" / "summary.json").read_text())
-    a.pop("wall_time_s", None), b.pop("wall_time_s", None)
-    assert a == b
-    assert (tmp_path / "clean" / "trajectory.csv").read_text() == (
-        tmp_path / "uncached" / "trajectory.csv"
-    ).read_text()
+    for args in (["simulate", str(scenario), "--out", str(tmp_path / "out")],
+                 ["calibrate", str(scenario), "--runs", "10", "--out", str(tmp_path / "c.npz")]):  # fmt: skip
+        res = subprocess.run([sys.executable, "-m", "ftaic", *args], capture_output=True,
+                             text=True, env=env, timeout=600)  # fmt: skip
+        assert res.returncode == 2, res.stderr
+        assert res.stderr.count("\n") == 1 and "FTAIC_CACHE_DIR" in res.stderr
+        assert str(blocker) in res.stderr and "is a file" in res.stderr
+    assert not (tmp_path / "out").exists() and not (tmp_path / "c.npz").exists()

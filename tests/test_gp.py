@@ -406,3 +406,23 @@ def test_a_killed_writers_temporary_is_removed_and_a_live_ones_kept(
         path.write_bytes(b"partial")
     fitted_camera_model(ROBOT, SMALL)
     assert not stale.exists() and live.exists() and other.exists()
+
+
+def test_a_cache_that_cannot_be_written_is_said_and_the_fit_used(
+    tmp_path, monkeypatch, single_thread_blas, capfd
+):
+    """A cache write refused (a read-only folder, a full disk: simulated here, the tests run
+    as root) is one line on stderr; the fit is returned and nothing is written (issue #13)."""
+    monkeypatch.setenv("FTAIC_CACHE_DIR", str(tmp_path))
+    clean = fitted_camera_model(ROBOT, SMALL, use_cache=False)
+
+    def refuse(self, path, key=""):
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr(GPCameraModel, "save", refuse)
+    capfd.readouterr()
+    model = fitted_camera_model(ROBOT, SMALL)
+    err = capfd.readouterr().err
+    assert err.count("\n") == 1 and "is not cached" in err and "FTAIC_CACHE_DIR" in err
+    assert_same_model(model, clean)
+    assert not cache_path(SMALL).exists()

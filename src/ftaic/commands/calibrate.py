@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from ftaic.commands.common import progress_bar
+from ftaic.commands.common import check_cache_dir, progress_bar
 from ftaic.errors import FtaicError
 
 
@@ -40,6 +40,7 @@ def calibrate(
         raise FtaicError(f"--workers: got {workers}; expected >= 1")
     if out.exists() and out.is_dir():
         raise FtaicError(f"--out: got {out}; it is a folder, expected a file name")
+    check_cache_dir()
     from ftaic.calibration import calibrate as run_calibration
     from ftaic.diagnosis.calibration import (
         cached_calibration_path,

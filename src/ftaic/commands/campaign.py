@@ -9,7 +9,7 @@ from typing import Annotated, Any
 
 import typer
 
-from ftaic.commands.common import check_out, make_out_dir, progress_bar
+from ftaic.commands.common import check_cache_dir, check_out, make_out_dir, progress_bar
 from ftaic.errors import FtaicError
 
 
@@ -52,6 +52,7 @@ def campaign(
     if workers is not None and dask is not None:
         raise FtaicError("--workers and --dask: choose one executor")
     check_out(out)
+    check_cache_dir()
     make_out_dir(out)
     start = time.perf_counter()
     with progress_bar(f"campaign {c.name}") as bar:

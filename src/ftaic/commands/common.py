@@ -48,6 +48,23 @@ def check_out(out: Path) -> None:
         raise FtaicError(f"--out: got {out}; it is a file, expected a folder")
 
 
+def check_cache_dir() -> None:
+    """Before any work: the cache folder (``FTAIC_CACHE_DIR``) must be a folder or creatable
+    as one, so a run is not thrown away at its first cache write (a cache that exists but
+    cannot be written is said and skipped then: :func:`ftaic.gp.write_to_cache`)."""
+    from ftaic.gp import cache_dir
+
+    path = cache_dir()
+    for part in (path, *path.parents):
+        if part.exists():
+            if not part.is_dir():
+                raise FtaicError(
+                    f"FTAIC_CACHE_DIR: got {path}; {part} is a file, not a folder: set "
+                    "FTAIC_CACHE_DIR to a folder (or unset it for ~/.cache/ftaic)"
+                )
+            return
+
+
 def make_out_dir(out: Path) -> None:
     try:
         out.mkdir(parents=True, exist_ok=True)

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from ftaic.commands.common import check_out, progress_bar
+from ftaic.commands.common import check_cache_dir, check_out, progress_bar
 from ftaic.errors import FtaicError
 
 
@@ -33,6 +33,7 @@ def reproduce(
             "expected >= 1, >= 2 and >= 1"
         )
     check_out(out)
+    check_cache_dir()
     from ftaic.paper.reproduce import FAULT_SEEDS, HEALTHY_SEEDS
     from ftaic.paper.reproduce import reproduce as run
 

@@ -11,6 +11,7 @@ from typing import Annotated
 import typer
 
 from ftaic.commands.common import (
+    check_cache_dir,
     check_every,
     check_out,
     check_seed,
@@ -62,6 +63,7 @@ def simulate(
     from ftaic.simulation import simulate as run
 
     check_out(out)
+    check_cache_dir()
     calibration = _calibration_if_needed(s, str(scenario), reference)
     with warnings.catch_warnings(), progress_bar(f"simulate {s.name}") as bar:
         warnings.showwarning = functools.partial(show_warning, source=str(scenario))
