@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from ftaic.files import write_atomically
 from ftaic.sim.result import SimulationResult
 from ftaic.vocabulary import TESTS, isolation_label
 
@@ -79,7 +80,7 @@ def plot_response(
         axes[0].text(tf, axes[0].get_ylim()[1], " fault", color="tab:red", va="top", fontsize=8)
     for a in axes:
         a.grid(alpha=0.3)
-    fig.savefig(path, dpi=150)
+    write_atomically(path, lambda p: fig.savefig(p, dpi=150))
 
 
 def has_test_record(result: SimulationResult) -> bool:

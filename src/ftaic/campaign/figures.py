@@ -35,6 +35,7 @@ from ftaic.campaign.plots.confusion import ISOLATED, SENSORS, confusion_table
 from ftaic.campaign.plots.delay import FAULT_KINDS, delay_table
 from ftaic.campaign.plots.false_alarm import fa_vs_alpha_table
 from ftaic.campaign.plots.roc import ROC_FACTORS, roc_table
+from ftaic.files import write_atomically
 
 __all__ = [
     "COLORS",
@@ -68,7 +69,7 @@ def _save(fig: Figure, out_dir: Path | str, name: str) -> Path:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / name
-    fig.savefig(path, dpi=DPI)
+    write_atomically(path, lambda p: fig.savefig(p, dpi=DPI))
     return path
 
 

@@ -35,6 +35,7 @@ from ftaic.calibration import variant_calibration_key as calibration_key
 from ftaic.campaign import columns
 from ftaic.campaign.spec import Campaign
 from ftaic.errors import ConfigError
+from ftaic.files import write_atomically, write_text_atomically
 
 CHUNK = 4
 Progress = Callable[[str, int, int], None]
@@ -327,8 +328,8 @@ def _prepare_out(out: Path, campaign: Campaign, resume: bool) -> None:
     (out / "parts").mkdir(parents=True, exist_ok=True)
     (out / "calibration").mkdir(exist_ok=True)
     record = {"campaign": campaign.name, "campaign_hash": key, "fingerprint": fingerprint}
-    manifest.write_text(json.dumps(record, indent=1) + "\n")
-    (out / "campaign.toml").write_text(campaign.to_toml())
+    write_text_atomically(manifest, json.dumps(record, indent=1) + "\n")
+    write_text_atomically(out / "campaign.toml", campaign.to_toml())
 
 
 def _check_resumable(out: Path, old: dict, fingerprint: dict[str, str], key: str) -> None:
@@ -386,7 +387,7 @@ def run_campaign(
         raise
     executor.close()
     df = merge_parts(out, campaign)
-    df.to_parquet(out / "trials.parquet", index=False)
+    write_atomically(out / "trials.parquet", lambda p: df.to_parquet(p, index=False))
     return df
 
 
@@ -437,5 +438,6 @@ def _calibrations(
         vc = found.get(keys[v.name])
         if vc is not None:
             record[v.name].update(to_jsonable(vc))
-    (out / "calibration" / "calibration.json").write_text(json.dumps(record, indent=2) + "\n")
+    write_text_atomically(out / "calibration" / "calibration.json",
+                          json.dumps(record, indent=2) + "\n")  # fmt: skip
     return {v.name: found.get(keys[v.name]) for v in campaign.variants}

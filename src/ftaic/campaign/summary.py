@@ -18,6 +18,7 @@ import pandas as pd
 from ftaic.campaign.columns import alpha_column, sweep_columns
 from ftaic.campaign.spec import Campaign
 from ftaic.campaign.stats import bootstrap_median_interval, rate_summary
+from ftaic.files import write_atomically, write_text_atomically
 
 KINDS = ("all", "freeze", "bias", "drift", "gain", "noise", "dropout")
 
@@ -329,9 +330,9 @@ def _baseline_section(df: pd.DataFrame, summary: pd.DataFrame, campaign: Campaig
 def write_outputs(out: Path, df: pd.DataFrame, campaign: Campaign, meta: dict) -> pd.DataFrame:
     """summary.csv, report.md and the figures in ``out``."""
     summary = summarize(df, campaign)
-    summary.to_csv(out / "summary.csv", index=False)
+    write_atomically(out / "summary.csv", lambda p: summary.to_csv(p, index=False))
     from ftaic.campaign.figures import write_all
 
     write_all(df, out / "figures", labels={v.name: v.title for v in campaign.variants})
-    (out / "report.md").write_text(report(df, summary, campaign, meta))
+    write_text_atomically(out / "report.md", report(df, summary, campaign, meta))
     return summary

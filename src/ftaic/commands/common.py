@@ -3,8 +3,6 @@ and messages as one line naming the file."""
 
 from __future__ import annotations
 
-import os
-from collections.abc import Callable
 from pathlib import Path
 from typing import TextIO
 
@@ -74,17 +72,6 @@ def make_out_dir(out: Path) -> None:
         raise FtaicError(
             f"--out: got {out}; cannot create the folder ({exc.strerror or exc}); choose another"
         ) from None
-
-
-def write_atomically(path: Path, write: Callable[[Path], object]) -> None:
-    """``write(tmp)`` to a temporary name beside ``path``, then rename: a write that fails (a
-    full disk, a file-size limit) leaves no file cut short, only the earlier one if any."""
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}{path.suffix}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def name_source(text: str, path: str) -> str:

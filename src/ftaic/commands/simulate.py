@@ -19,9 +19,9 @@ from ftaic.commands.common import (
     name_source,
     progress_bar,
     show_warning,
-    write_atomically,
 )
 from ftaic.errors import ConfigError, FtaicError
+from ftaic.files import write_atomically
 
 
 def simulate(
@@ -95,8 +95,7 @@ def simulate(
         if plot:
             from ftaic.plotting import plot_response
 
-            faults = [f.t_start for f in s.faults]
-            write_atomically(out / "response.png", lambda p: plot_response(result, p, faults))
+            plot_response(result, out / "response.png", [f.t_start for f in s.faults])
     except OSError as exc:
         raise FtaicError(
             f"--out: cannot write into {out} ({exc.strerror or exc}); choose another folder"

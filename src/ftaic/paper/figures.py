@@ -12,6 +12,8 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
+from ftaic.files import write_atomically
+
 TEST_LABELS = {
     "controller": "controlling u-AIC (all sensors)",
     "proprioceptive": "$F_p$ (encoders + velocity)",
@@ -64,7 +66,7 @@ def fig_normalised_statistic(case: dict[str, Any], path: Path, title: str) -> No
     ax.set_title(f"{title}, $\\alpha$ = {case['alpha']} (tests shown without isolation)")
     ax.legend(fontsize=7.5, loc="upper left", framealpha=0.9)
     ax.grid(alpha=0.3, which="both")
-    fig.savefig(path, dpi=150)
+    write_atomically(path, lambda p: fig.savefig(p, dpi=150))
 
 
 def fig_response(with_rec: dict[str, Any], without: dict[str, Any], path: Path, title: str) -> None:
@@ -94,7 +96,7 @@ def fig_response(with_rec: dict[str, Any], without: dict[str, Any], path: Path, 
         ax.legend(fontsize=7, ncol=2)
     axes[-1].set_xlabel("time (s)")
     axes[0].set_title(title)
-    fig.savefig(path, dpi=150)
+    write_atomically(path, lambda p: fig.savefig(p, dpi=150))
 
 
 def fig_spe_goal_changes(variants: list[dict[str, Any]], psi_v: float, path: Path) -> None:
@@ -138,4 +140,4 @@ def fig_spe_goal_changes(variants: list[dict[str, Any]], psi_v: float, path: Pat
         a.grid(alpha=0.3, which="both")
         a.legend(fontsize=7, ncol=3, loc="upper right")
     axes[-1].set_xlabel("time (s); dotted: goal changes")
-    fig.savefig(path, dpi=150)
+    write_atomically(path, lambda p: fig.savefig(p, dpi=150))

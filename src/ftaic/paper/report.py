@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from ftaic.files import write_text_atomically
 from ftaic.paper.paper_values import ENCODER_RECOVERY_DELAY_S, TABLE1
 
 CASES = {
@@ -78,7 +79,7 @@ def write_table1(results: dict[str, Any], out: Path) -> list[dict[str, Any]]:
             f"| {r['fault']} | {r['recovery']} | {r['metric']} | {r['joint']} | {r['value']:.3g} | "
             f"{r['paper_value']:.3g} | {ratio:.2f} | {r['companion_value']:.3g} |"
         )
-    (out / "table1.md").write_text("\n".join(lines) + "\n")
+    write_text_atomically(out / "table1.md", "\n".join(lines) + "\n")
     return rows
 
 
@@ -117,7 +118,7 @@ def write_report(results: dict[str, Any], table: list[dict[str, Any]], out: Path
     L += _false_alarm_section(results["healthy"])
     L += _goal_change_section(results)
     L += _unobservable_section(results["unobservable_freeze"])
-    (out / "report.md").write_text("\n".join(L) + "\n")
+    write_text_atomically(out / "report.md", "\n".join(L) + "\n")
 
 
 def _fault_sections(results: dict[str, Any]) -> list[str]:

@@ -19,6 +19,7 @@ import numpy as np
 
 from ftaic.calibration import calibration_for
 from ftaic.errors import ConfigError
+from ftaic.files import write_text_atomically
 from ftaic.paper import experiments as ex
 from ftaic.paper.figures import fig_normalised_statistic, fig_response, fig_spe_goal_changes
 from ftaic.paper.report import write_report, write_table1
@@ -109,7 +110,7 @@ def reproduce(
     results["wall_time_s"] = time.perf_counter() - start
     write_report(results, table, out)
     serial = {k: _jsonable(v) for k, v in results.items()}
-    results_path.write_text(json.dumps(serial, indent=1) + "\n")
+    write_text_atomically(results_path, json.dumps(serial, indent=1) + "\n")
     return results
 
 
@@ -160,7 +161,7 @@ def _run_jobs(
             for fut in done:
                 results[futures[fut]] = fut.result()
             serial = {k: _jsonable(v) for k, v in results.items()}
-            results_path.write_text(json.dumps(serial, indent=1) + "\n")
+            write_text_atomically(results_path, json.dumps(serial, indent=1) + "\n")
             note("experiments", len(results), len(jobs))
     return results
 
