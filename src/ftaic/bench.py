@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from ftaic.files import write_text_atomically
 from ftaic.scenario import load_scenario
 
 COMPILE_SNIPPET = (
@@ -273,4 +274,4 @@ def panda_bench(path: Path, say) -> dict[str, Any]:  # noqa: ANN001 - a progress
 
 
 def write_json(result: dict[str, Any], path: Path) -> None:
-    path.write_text(json.dumps(result, indent=2) + "\n")
+    write_text_atomically(path, json.dumps(result, indent=2) + "\n")

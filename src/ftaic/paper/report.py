@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ftaic.files import write_text_atomically
+from ftaic.files import write_atomically, write_text_atomically
 from ftaic.paper.paper_values import ENCODER_RECOVERY_DELAY_S, TABLE1
 
 CASES = {
@@ -57,10 +57,13 @@ def table1_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
 
 def write_table1(results: dict[str, Any], out: Path) -> list[dict[str, Any]]:
     rows = table1_rows(results)
-    with open(out / "table1.csv", "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    def write_csv(path: Path) -> None:
+        with open(path, "w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
+
+    write_atomically(out / "table1.csv", write_csv)
     seeds = len(results["encoder_recovery"]["seeds"])
     lines = [
         f"# Table I, reproduced (medians over {seeds} seeds)",
