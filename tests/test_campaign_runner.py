@@ -190,15 +190,23 @@ def test_resume_refuses_an_edited_base_scenario_naming_it(tmp_path):
     assert len(pd.read_parquet(out / "trials.parquet")) == 3 * 2  # nothing was added
 
 
-def test_a_damaged_calibration_file_is_recomputed_on_resume(six, tmp_path):
-    """The campaign's calibration is written to a temporary name and renamed; one damaged
-    anyway (a truncated file) is recomputed, not a traceback: the table is the same."""
+@pytest.mark.parametrize("damage", ["truncated", "swapped"])
+def test_a_damaged_calibration_file_is_recomputed_on_resume(six, tmp_path, damage):
+    """The campaign's calibration is written with its key to a temporary name and renamed;
+    one damaged anyway (truncated), or another variant's copied over it (swapped: a valid
+    file under the wrong name), is recomputed, not a traceback or a wrong result: the table
+    is the same."""
     _, full = six
     _run(tmp_path, "cut", 2, workers=1)
-    saved = list((tmp_path / "cut" / "calibration").glob("*.pkl"))
-    assert saved
-    for path in saved:
-        path.write_bytes(path.read_bytes()[:100])
+    saved = sorted((tmp_path / "cut" / "calibration").glob("*.pkl"))
+    assert len(saved) == 2  # the tiny campaign's two variants
+    if damage == "truncated":
+        for path in saved:
+            path.write_bytes(path.read_bytes()[:100])
+    else:
+        first, second = (p.read_bytes() for p in saved)
+        saved[0].write_bytes(second)
+        saved[1].write_bytes(first)
     df = _run(tmp_path, "cut", 3, workers=1, resume=True)
     pd.testing.assert_frame_equal(df, full[full.trial < 3].reset_index(drop=True))
     assert not list((tmp_path / "cut" / "calibration").glob("*.tmp*"))

@@ -21,7 +21,6 @@ import hashlib
 import json
 import os
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -47,6 +46,7 @@ from ftaic.diagnosis.moments import MomentAccumulator
 from ftaic.diagnosis.sequential import scales_from_maxima
 from ftaic.errors import ConfigError
 from ftaic.gp import write_to_cache
+from ftaic.processes import fork_pool
 from ftaic.sim.build import RunSetup, build_run
 from ftaic.sim.dispatch import run
 from ftaic.sim.result import SimulationResult
@@ -156,9 +156,7 @@ def _map(fn, jobs: list, workers: int, progress: Progress | None, done: int, tot
         outputs: Iterable = map(fn, jobs)
         pool = None
     else:
-        import multiprocessing as mp
-
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"))
+        pool = fork_pool(workers)
         outputs = pool.map(fn, jobs)
     try:
         for res, size in zip(outputs, sizes, strict=True):

@@ -17,7 +17,7 @@ import os
 import pickle
 import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import Future, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +36,7 @@ from ftaic.campaign import columns
 from ftaic.campaign.spec import Campaign
 from ftaic.errors import ConfigError
 from ftaic.files import write_atomically, write_text_atomically
+from ftaic.processes import fork_pool
 
 CHUNK = 4
 Progress = Callable[[str, int, int], None]
@@ -108,29 +109,13 @@ def _trials_job(
 # -- executors ---------------------------------------------------------------------------
 
 
-def _exit_with_parent(parent: int, period: float = 0.5) -> None:
-    """In a worker: exit when the campaign's process is gone (killed, SIGKILL included: the
-    worker is then re-parented), checked every ``period`` s by a daemon thread."""
-    import threading
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(period)
-        os._exit(1)
-
-    threading.Thread(target=watch, daemon=True, name="exit-with-parent").start()
-
-
 class _Local:
     """Processes on this machine (fork: the parent's imports and numba cache are shared);
-    they exit when this process dies (:func:`_exit_with_parent`)."""
+    they exit when this process dies (:func:`ftaic.processes.exit_with_parent`)."""
 
     def __init__(self, workers: int) -> None:
-        import multiprocessing as mp
-
         self.workers = workers
-        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"),
-                                        initializer=_exit_with_parent, initargs=(os.getpid(),))  # fmt: skip
+        self.pool = fork_pool(workers)
 
     def submit(self, fn, *args) -> Future:  # noqa: ANN001
         return self.pool.submit(fn, *args)
@@ -391,20 +376,23 @@ def run_campaign(
     return df
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    """Write to a temporary name, then rename: a killed run leaves the old file or none."""
-    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+def _save_calibration(path: Path, key: str, vc: VariantCalibration) -> None:
+    """The calibration with its key, through a temporary name (a killed run leaves none)."""
+    data = pickle.dumps({"key": key, "calibration": vc})
+    write_atomically(path, lambda tmp: tmp.write_bytes(data))
 
 
-def _load_calibration(path: Path) -> VariantCalibration | None:
-    """A variant's saved calibration; None (recomputed) when the file is damaged."""
+def _load_calibration(path: Path, key: str) -> VariantCalibration | None:
+    """A variant's saved calibration; None (recomputed) when the file is damaged or holds
+    another key's (a file copied over it)."""
     try:
-        vc = pickle.loads(path.read_bytes())
+        saved = pickle.loads(path.read_bytes())
     except (pickle.UnpicklingError, EOFError, AttributeError, ImportError, IndexError,
             TypeError, ValueError):  # fmt: skip
         return None
+    if not (isinstance(saved, dict) and saved.get("key") == key):
+        return None
+    vc = saved.get("calibration")
     return vc if isinstance(vc, VariantCalibration) else None
 
 
@@ -418,7 +406,7 @@ def _calibrations(
     jobs = {}
     for key, name in wanted.items():
         path = out / "calibration" / f"{key}.pkl"
-        loaded = _load_calibration(path) if path.exists() else None
+        loaded = _load_calibration(path, key) if path.exists() else None
         if loaded is not None:
             found[key] = loaded
         else:
@@ -429,7 +417,7 @@ def _calibrations(
     for fut in executor.as_completed(list(jobs)):
         key = jobs[fut]
         found[key] = fut.result()
-        _write_atomic(out / "calibration" / f"{key}.pkl", pickle.dumps(found[key]))
+        _save_calibration(out / "calibration" / f"{key}.pkl", key, found[key])
         done += 1
         if progress:
             progress("calibration", done, len(wanted))

@@ -8,10 +8,9 @@ nothing that was done.
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import time
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, wait
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +22,7 @@ from ftaic.files import write_text_atomically
 from ftaic.paper import experiments as ex
 from ftaic.paper.figures import fig_normalised_statistic, fig_response, fig_spe_goal_changes
 from ftaic.paper.report import write_report, write_table1
+from ftaic.processes import fork_pool
 from ftaic.scenario import Scenario, load_scenario
 
 FAULT_SEEDS = list(range(1, 21))
@@ -148,9 +148,7 @@ def _run_jobs(
 ) -> dict[str, Any]:
     """The experiments in up to ``workers`` processes; results.json rewritten as each ends."""
     results: dict[str, Any] = {}
-    with ProcessPoolExecutor(
-        max_workers=max(1, workers), mp_context=mp.get_context("fork")
-    ) as pool:
+    with fork_pool(max(1, workers)) as pool:
         futures = {
             pool.submit(job[0], *job[1:], reference=reference): name for name, job in jobs.items()
         }
