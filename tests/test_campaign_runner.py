@@ -383,3 +383,24 @@ def test_a_scheduler_without_workers_is_said_after_the_timeout(tmp_path):
                             cluster.scheduler_address, env={"FTAIC_DASK_WORKER_TIMEOUT": "2"})  # fmt: skip
     assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
     assert "no worker joined" in res.stderr and "dask worker" in res.stderr
+
+
+def test_a_full_disk_stops_the_campaign_in_one_line_keeping_what_is_written(tmp_path):
+    """A file-size limit (a full disk alike) while the campaign writes: exit 2 with one
+    `error:` line saying --resume continues, no traceback, no file cut short (issue #13)."""
+    import resource
+
+    limit = 8 * 1024  # a calibration file of the tiny campaign is larger
+
+    def small_files() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    out = tmp_path / "full"
+    cmd = [sys.executable, "-m", "ftaic", "campaign", str(TINY), "--out", str(out), "--trials",
+           "4", "--workers", "1"]  # fmt: skip
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300,
+                         preexec_fn=small_files)  # fmt: skip
+    assert res.returncode == 2, res.stderr
+    assert "Traceback" not in res.stderr and res.stderr.count("error:") == 1
+    assert "cannot write into" in res.stderr and "--resume" in res.stderr
+    assert not [p for p in out.rglob("*") if ".tmp" in p.name]

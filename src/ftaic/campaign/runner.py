@@ -15,6 +15,7 @@ import hashlib
 import json
 import os
 import pickle
+import sys
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, as_completed
@@ -115,7 +116,7 @@ class _Local:
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
-        self.pool = fork_pool(workers)
+        self.pool = fork_pool(workers, parent_stops_workers=True)  # close(cancel=True)
 
     def submit(self, fn, *args) -> Future:  # noqa: ANN001
         return self.pool.submit(fn, *args)
@@ -263,8 +264,11 @@ def finished_trials(out: Path) -> set[int]:
 def _write_part(out: Path, indices: list[int], rows: list[dict[str, Any]]) -> None:
     path = out / "parts" / _part_name(indices)
     tmp = path.with_suffix(".tmp")
-    columns.frame(rows).to_parquet(tmp, index=False)  # the rows checked against the declaration
-    os.replace(tmp, path)
+    try:
+        columns.frame(rows).to_parquet(tmp, index=False)  # the rows checked against the declaration
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)  # a failed write (a full disk) leaves no part cut short
 
 
 def merge_parts(out: Path, campaign: Campaign) -> pd.DataFrame:
@@ -307,6 +311,8 @@ def _prepare_out(out: Path, campaign: Campaign, resume: bool) -> None:
             f"--out: {out} already holds results; pass --resume to continue it or choose "
             "another directory"
         )
+    for stale in (out / "parts").glob("*.tmp"):  # of a run killed mid-write: never whole
+        stale.unlink(missing_ok=True)
     fingerprint = campaign_fingerprint(campaign)
     if resume and manifest.exists():
         _check_resumable(out, json.loads(manifest.read_text()), fingerprint, key)
@@ -410,6 +416,9 @@ def _calibrations(
         if loaded is not None:
             found[key] = loaded
         else:
+            if path.exists():  # damaged, or another calibration under this one's name
+                print(f"ftaic: {path} is not this variant's calibration: recomputed",
+                      file=sys.stderr)  # fmt: skip
             jobs[executor.submit(_calibrate_job, campaign, name)] = key
     done = len(found)
     if progress and wanted:

@@ -70,6 +70,11 @@ def campaign(
             meta = {"executor": dask or f"{workers or os.cpu_count()} local processes"}
             meta["wall time (this invocation)"] = f"{wall:.0f} s"
             write_outputs(out, df, c, meta)
+        except OSError as exc:  # a full disk: the parts written are whole, --resume continues
+            raise FtaicError(
+                f"--out: cannot write into {out} ({exc.strerror or exc}); the finished trials "
+                "are kept: free some space and run the same command with --resume"
+            ) from None
         except KeyboardInterrupt:
             typer.echo(
                 f"interrupted: finished trials are kept in {out / 'parts'}; run the same "

@@ -49,7 +49,14 @@ def reproduce(
                 tasks[stage] = bar.add_task(stage, total=total)
             bar.update(tasks[stage], completed=done, description=stage)
 
-        results = run(out, scenarios, fault_seeds, healthy_seeds, workers, progress, reference)
+        try:
+            results = run(out, scenarios, fault_seeds, healthy_seeds, workers, progress,
+                          reference)  # fmt: skip
+        except OSError as exc:  # a full disk, a file-size limit: the files written stay whole
+            raise FtaicError(
+                f"--out: cannot write into {out} ({exc.strerror or exc}); free some space or "
+                "choose another folder"
+            ) from None
     typer.echo(
         f"wrote {out}/table1.csv, table1.md, report.md, results.json and 5 figures "
         f"({results['wall_time_s']:.0f} s)"
