@@ -59,7 +59,6 @@ def simulate(
         changes["fdi"] = {"enabled": False}
     s = s.updated(changes)
 
-    from ftaic.metrics import summary
     from ftaic.simulation import simulate as run
 
     check_out(out)
@@ -80,6 +79,26 @@ def simulate(
         except ConfigError as exc:
             raise ConfigError(name_source(str(exc), str(scenario))) from None
     make_out_dir(out)
+    sm = _write_outputs(result, s, out, every, plot)
+    typer.echo(
+        f"wrote {out}/trajectory.csv, summary.json, scenario.toml"
+        + (", response.png" if plot else "")
+        + f" ({result.wall_time_s:.1f} s)"
+    )
+    if sm["non_finite_time"] is not None:  # never a quiet "no detection" (exit code 3)
+        typer.echo(
+            f"error: the run went non-finite at t = {sm['non_finite_time']:g} s (the arm's "
+            "state or the belief); its outputs are written, summary.json non_finite_time",
+            err=True,
+        )
+        raise typer.Exit(3)
+
+
+def _write_outputs(result, s, out: Path, every: int, plot: bool) -> dict:  # noqa: ANN001
+    """trajectory.csv, summary.json, scenario.toml (and response.png), each through a
+    temporary name; returns the summary. A failed write is one line (exit 2)."""
+    from ftaic.metrics import summary
+
     try:
         frame = result.to_frame(every)
         write_atomically(out / "trajectory.csv",
@@ -100,18 +119,7 @@ def simulate(
         raise FtaicError(
             f"--out: cannot write into {out} ({exc.strerror or exc}); choose another folder"
         ) from None
-    typer.echo(
-        f"wrote {out}/trajectory.csv, summary.json, scenario.toml"
-        + (", response.png" if plot else "")
-        + f" ({result.wall_time_s:.1f} s)"
-    )
-    if sm["non_finite_time"] is not None:  # never a quiet "no detection" (exit code 3)
-        typer.echo(
-            f"error: the run went non-finite at t = {sm['non_finite_time']:g} s (the arm's "
-            "state or the belief); its outputs are written, summary.json non_finite_time",
-            err=True,
-        )
-        raise typer.Exit(3)
+    return sm
 
 
 def _calibration_if_needed(s, source: str, reference: bool = False):
