@@ -256,3 +256,19 @@ def test_a_calibration_file_with_its_key_but_damaged_moments_is_refused(tmp_path
     save_calibration(dataclasses.replace(cal, moments=moments), meta, path)
     with pytest.raises(ConfigError, match="fdi.calibration: .* controller moments"):
         calibration_for(s.updated({"fdi": {"calibration": str(path)}}))
+
+
+@pytest.mark.parametrize("camera", [True, False])
+def test_a_scenarios_own_cached_calibration_is_used_as_it_is(camera):
+    """The load check accepts the scenario's own entry, with or without a camera: the
+    second call is a cache hit (nothing said, the same moments)."""
+    s = base_scenario(sensors={"camera": {"enabled": camera}})
+    first = calibration_for(s)
+    said: list[str] = []
+    again = calibration_for(s, announce=said.append)
+    assert said == []
+    assert set(again.moments) == set(first.moments) == (
+        {"controller", "proprioceptive", "visual"} if camera else {"controller", "proprioceptive"}
+    )
+    for name, m in first.moments.items():
+        assert np.array_equal(again.moments[name].mean, m.mean)

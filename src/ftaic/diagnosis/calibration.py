@@ -164,7 +164,7 @@ def _test_widths(s: Scenario) -> dict[str, int]:
     from ftaic.robots import ROBOT_DIMS
 
     n, m = ROBOT_DIMS[s.robot.model]
-    camera = s.sensors.camera.model != "none"
+    camera = s.sensors.camera.enabled
     widths = {"controller": 2 * n + (m if camera else 0), "proprioceptive": 2 * n, "visual": m}
     return {t: widths[t] for t in s.fdi.tests if camera or t != "visual"}
 
