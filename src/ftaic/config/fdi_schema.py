@@ -66,6 +66,37 @@ class SequentialTest(Section):
     )
 
 
+class DisturbanceRule(Section):
+    """Disturbances told from sensor faults (docs/fdi.md#disturbances)."""
+
+    enabled: bool = Field(
+        default=False,
+        description="classify each alarm as a disturbance (an external torque: reported, "
+        "nothing isolated) or a sensor fault (isolated); calibrated on healthy runs without "
+        "disturbances",
+    )
+    observer_bandwidth: PositiveFloat = Field(
+        default=10.0, description="ω (rad/s) of the encoder-only observer E"
+    )
+    window: Annotated[int, Field(ge=1, le=1000)] = Field(
+        default=10, description="W: steps over which Kv compares encoders and velocity sensors"
+    )
+    lookback_steps: Annotated[int, Field(ge=0)] = Field(
+        default=20, description="H: E and Vel count if they crossed this many steps before the alarm"
+    )
+    decision_steps: Annotated[int, Field(ge=1)] = Field(
+        default=100,
+        description="T: an alarm not explained as a disturbance within this many steps is a "
+        "sensor fault",
+    )
+    quiet_steps: Annotated[int, Field(ge=1)] | None = Field(
+        default=None,
+        description="Q: a disturbance ends after this many steps without the alarm, E or Vel; "
+        "omitted: 500 with static moments, never with time-varying ones (a disturbance delays "
+        "the motion, and per-step moments no longer describe the rest of the run)",
+    )
+
+
 class StaticThresholds(Section):
     """ψ_s of the earlier work's static test on ε_sᵀ ε_s (method = "static_spe")."""
 
@@ -116,6 +147,10 @@ class FDI(Section):
     )
     sequential: SequentialTest = Field(
         default_factory=SequentialTest, description="the sequential test's CUSUMs"
+    )
+    disturbance: DisturbanceRule = Field(
+        default_factory=DisturbanceRule,
+        description="disturbances told from sensor faults (docs/fdi.md#disturbances)",
     )
     tests: list[TestName] = Field(
         default_factory=lambda: list(_ALL_TESTS),

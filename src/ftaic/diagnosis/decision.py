@@ -38,11 +38,16 @@ from ftaic.jit import hot
 from ftaic.sensors.injection import sensor_channels
 
 COUNTERS = np.dtype([("exclusion", np.int64), ("refractory_until", np.int64), ("events", np.int64),
-                     ("dropouts", np.int64)])  # fmt: skip
+                     ("dropouts", np.int64), ("label", np.int64), ("alarm_step", np.int64),
+                     ("last_e", np.int64), ("last_v", np.int64), ("quiet", np.int64),
+                     ("disturbances", np.int64)])  # fmt: skip
 """Per trial: steps since the controller alarmed alone (isolation by exclusion), the step
 until which isolation rests, the number of isolation events, the number of dropouts
-(:mod:`ftaic.diagnosis.dropout`)."""
+(:mod:`ftaic.diagnosis.dropout`); the disturbance rule's label, the step of the alarm it
+decides on, E's and Vel's last crossings, its quiet steps and the number of disturbances
+(:mod:`ftaic.diagnosis.disturbance`)."""
 
+NEVER = -(1 << 40)  # the step of a crossing that has not happened
 CONTROLLER, PROPRIOCEPTIVE, VISUAL = 0, 1, 2  # rows of the per-test decision arrays
 RECOVER_CHANNEL, RECOVER_SENSOR, RECOVER_NONE = 0, 1, 2
 
@@ -63,8 +68,11 @@ class DecisionWork(NamedTuple):
 
 
 def new_counters(trials: int) -> np.ndarray:
-    """The counters of ``trials`` trials before their first step (all zero)."""
-    return np.zeros(trials, dtype=COUNTERS)
+    """The counters of ``trials`` trials before their first step (zero; E and Vel have
+    never crossed)."""
+    counters = np.zeros(trials, dtype=COUNTERS)
+    counters["last_e"] = counters["last_v"] = NEVER
+    return counters
 
 
 @hot

@@ -16,6 +16,14 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ftaic.diagnosis import decision as shared
+from ftaic.diagnosis.disturbance import (
+    DisturbanceCalibration,
+    DisturbanceLog,
+    DisturbanceSettings,
+    DisturbanceState,
+    disturbance_model,
+)
+from ftaic.diagnosis.disturbance_rule import DisturbanceRule
 from ftaic.diagnosis.dropout import (
     MAX_DROPOUTS,
     DropoutLog,
@@ -64,6 +72,8 @@ class FDISettings:
     sequential_drifts: tuple[float, ...] = (0.5, 2.0)
     variance_ratio: float = 2.0
     scale_quantile: float = 0.95
+    #: the disturbance rule (docs/fdi.md#disturbances); None: not run
+    disturbance: DisturbanceSettings | None = None
 
 
 @dataclass(frozen=True)
@@ -77,6 +87,7 @@ class Calibration:
     union_level: float = 1.0
     scales: dict[str, Array] = field(default_factory=dict)
     sequential_level: float = 1.0
+    disturbance: DisturbanceCalibration | None = None
 
 
 @dataclass(frozen=True)
@@ -98,6 +109,8 @@ class FDIState:
     dropouts: DropoutLog
     cusum: Array
     cusum_max: Array
+    disturbance: DisturbanceState
+    disturbance_log: DisturbanceLog
 
 
 @dataclass(frozen=True)
@@ -112,6 +125,10 @@ class FDIStep:
     #: the test that decided each isolation (its code in TESTS; NONE where none); None: the
     #: controller's test (a detector of one statistic)
     test: Array | None = None
+    #: the disturbance rule's residuals (B, C) ("monitor") and each trial's label (B,)
+    #: (docs/fdi.md#disturbances); None when the rule does not run
+    disturbance_residual: Array | None = None
+    label: Array | None = None
 
 
 class FDISystem:
@@ -156,6 +173,12 @@ class FDISystem:
             self.tests = self._tests(calibration)
             if self.sequential:
                 self.sequential_scales = self._sequential_scales(calibration)
+        dist = settings.disturbance if settings.method == "chebyshev" else None
+        model = disturbance_model(dist, None if calibration is None else calibration.disturbance,
+                                  self.drifts, settings.variance_ratio, estimator_settings.dt,
+                                  n, m)  # fmt: skip
+        self.rule = DisturbanceRule(model, robot, camera if camera_enabled else None, n, m,
+                                    estimator_settings.dt, camera_period)  # fmt: skip
 
     def _tests(self, calibration: Calibration) -> dict[str, ResidualTest]:
         s, tests = self.settings, {}
@@ -198,6 +221,7 @@ class FDISystem:
         s = self.settings
         missing_run, dropout_row = new_dropout_state(B, 2 * n + m)
         cusum, cusum_max = new_cusums(B, self.drifts.size, 2 * n + m)
+        disturbance, disturbance_log = self.rule.start(q0, dq0)
         return FDIState(
             mu_p=mu0.copy(),
             mu_v=mu0.copy(),
@@ -210,6 +234,8 @@ class FDISystem:
             dropouts=new_dropout_log(B, MAX_DROPOUTS),
             cusum=cusum,
             cusum_max=cusum_max,
+            disturbance=disturbance,
+            disturbance_log=disturbance_log,
         )
 
     def step(
@@ -238,8 +264,15 @@ class FDISystem:
         B = innovation.residual.shape[0]
         new_state = replace(state, mu_p=mu_p, mu_v=mu_v)
         none = np.full(B, NONE)
+        y, rule = np.asarray(reading.stacked(), dtype=float), self.rule
         if mode == "monitor":
-            return new_state, FDIStep({}, np.zeros(B, bool), none, none.copy(), residuals)
+            if not rule.model.enabled:
+                return new_state, FDIStep({}, np.zeros(B, bool), none, none.copy(), residuals)
+            dist = rule.residuals(k, state.disturbance, y, u_applied)
+            return replace(new_state, disturbance=dist), FDIStep(
+                {}, np.zeros(B, bool), none, none.copy(), residuals,
+                disturbance_residual=dist.residual.copy(),
+            )  # fmt: skip
         if self.settings.method == "static_spe":
             return self._static_step(new_state, innovation.residual, residuals)
         if not self.tests:
@@ -255,10 +288,19 @@ class FDISystem:
         alarm = np.zeros(B, dtype=bool)
         for o in outcomes.values():
             alarm |= o.alarm
+        may_isolate, label = np.ones(B, dtype=bool), None
+        if rule.model.enabled:
+            dist, log, counters, may_isolate = rule.step(
+                k, new_state.disturbance, new_state.disturbance_log, new_state.counters, y,
+                u_applied, alarm,
+            )  # fmt: skip
+            label = counters["label"].copy()
+            new_state = replace(new_state, disturbance=dist, disturbance_log=log,
+                                counters=counters)  # fmt: skip
         if mode == "test":
-            return new_state, FDIStep(outcomes, alarm, none, none.copy(), residuals)
-        sensor, channel, test, new_state = self._isolation(k, new_state, outcomes, B)
-        return new_state, FDIStep(outcomes, alarm, sensor, channel, residuals, test)
+            return new_state, FDIStep(outcomes, alarm, none, none.copy(), residuals, label=label)
+        sensor, channel, test, new_state = self._isolation(k, new_state, outcomes, may_isolate)
+        return new_state, FDIStep(outcomes, alarm, sensor, channel, residuals, test, label=label)
 
     def _dropout_step(self, k: int, state: FDIState, reading: Reading) -> FDIState:
         """The shared dropout rule on each trial's reading (on copies of the state's)."""
@@ -308,9 +350,11 @@ class FDISystem:
                                 z=z[:, :width])  # fmt: skip
         return new, replace(state, cusum=g, cusum_max=maxima)
 
-    def _isolation(self, k: int, state: FDIState, outcomes: dict[str, TestOutcome], B: int):
-        """The shared decision table and, per isolating trial, the shared isolation."""
-        n, m = self.n, self.m
+    def _isolation(self, k: int, state: FDIState, outcomes: dict[str, TestOutcome],
+                   may_isolate: Array):  # fmt: skip
+        """The shared decision table and, per isolating trial, the shared isolation; a
+        trial the disturbance rule holds back (``may_isolate`` False) is not decided on."""
+        n, m, B = self.n, self.m, may_isolate.shape[0]
         zero_b = np.zeros(B, dtype=bool)
         alarms = np.stack([outcomes[t].alarm if t in outcomes else zero_b for t in TESTS], 1)
         norms = np.stack(
@@ -325,7 +369,7 @@ class FDISystem:
         z_v = outcomes["visual"].z if "visual" in outcomes else np.zeros((B, m))
         counters = state.counters.copy()
         sensor, channel, test = decide_by_test(
-            k, alarms, norms, z_c, z_p, z_v, counters, n, self.settings.isolation
+            k, alarms, norms, z_c, z_p, z_v, counters, n, self.settings.isolation, may_isolate
         )
         rows = np.flatnonzero(sensor != NONE)
         recovery = RECOVERIES.index(self.settings.recovery)

@@ -73,8 +73,10 @@ def decide_by_test(
     counters: Array,
     n: int,
     settings: IsolationSettings,
+    may_isolate: Array | None = None,
 ) -> tuple[Array, Array, Array]:
-    """The decision table at step k for B trials: ``alarms``, ``norms`` (B, 3) per test
+    """The decision table at step k for B trials (those of ``may_isolate`` when given: the
+    others, held back by the disturbance rule, are not decided on): ``alarms``, ``norms`` (B, 3) per test
     (NaN → 0), the tests' z-scores (``z_c`` the controller's, all its channels), and the
     trials' :data:`~ftaic.diagnosis.decision.COUNTERS` (updated). Returns (sensor, channel,
     test): sensor and test NONE where nothing is isolated, else the test's code (its index
@@ -83,7 +85,7 @@ def decide_by_test(
     D = 2 * n + m
     sensor, channel = np.full(B, NONE), np.full(B, WHOLE_SENSOR)
     test = np.full(B, NONE)
-    for b in range(B):
+    for b in range(B) if may_isolate is None else np.flatnonzero(may_isolate):
         z = np.zeros((3, D))
         z[0, : z_c.shape[1]], z[1, : 2 * n], z[2, :m] = z_c[b], z_p[b], z_v[b]
         work = shared.DecisionWork(z, np.zeros(3), np.ascontiguousarray(norms[b], dtype=float),

@@ -17,6 +17,12 @@ from typing import Any
 import numpy as np
 
 from ftaic.diagnosis.decision import new_counters
+from ftaic.diagnosis.disturbance import (
+    channel_count,
+    logged_disturbances,
+    new_disturbance_log,
+    new_disturbance_state,
+)
 from ftaic.diagnosis.dropout import (
     MAX_DROPOUTS,
     logged_dropouts,
@@ -91,6 +97,8 @@ def initial_state(setup: RunSetup, model: LoopModel, B: int) -> TrialState:
         rows(x0), rows(x0), rows(model.fdi.prec_p), rows(model.fdi.prec_v),
         rows(np.zeros(2 * n + m, dtype=np.bool_)), new_counters(B),
         *new_dropout_state(B, 2 * n + m), *new_cusums(B, model.fdi.drifts.size, 2 * n + m),
+        new_disturbance_state(np.tile(q0, (B, 1)), np.tile(dq0, (B, 1)), m,
+                              model.fdi.disturbance.window, model.fdi.drifts.size),
     )  # fmt: skip
     return TrialState(plant, controller, detector)
 
@@ -104,6 +112,7 @@ def batch_outputs(
     Kt = K if keep & set(TRAJ) else 1
     Kd = K if fdi_steps else 1
     Km = K if fdi_mode == "monitor" else 1
+    dist = getattr(setup.fdi, "rule", None) is not None and setup.fdi.rule.model.enabled
     E = min(K, MAX_EVENTS) if fdi_mode == "on" else 1
     traj = {name: np.empty((B, Kt, m if name == "y_v" else n)) for name in TRAJ}
     trajectory = TrajectoryOutputs(
@@ -128,6 +137,8 @@ def batch_outputs(
         event_test=events["test"],
         summary=empty_summary(B, sweep_size),
         dropouts=new_dropout_log(B, MAX_DROPOUTS if fdi_mode == "on" else 1),
+        monitor_d=np.full((B, Km if dist else 1, channel_count(n, m)), np.nan),
+        disturbances=new_disturbance_log(B),
     )
     return TrialOutputs(trajectory, detector)
 
@@ -224,16 +235,23 @@ def _detector_record(setup, out, state, fdi_mode, fdi_steps, split, sweep) -> De
         dropout_count = counters["dropouts"].astype(np.int64).copy()
         dropouts = logged_dropouts(out.dropouts, dropout_count)
     sequential_max = state.cusum_max.copy() if getattr(fdi, "sequential", False) else None
-    return DetectorRecord(tests, alarm, summary, events, count, event_tests, dropouts,
-                          dropout_count, sequential_max)  # fmt: skip
+    record = DetectorRecord(tests, alarm, summary, events, count, event_tests, dropouts,
+                            dropout_count, sequential_max)  # fmt: skip
+    if getattr(fdi, "rule", None) is None or not fdi.rule.model.enabled:
+        return record
+    dist_count = counters["disturbances"].astype(np.int64).copy()
+    return replace(record, disturbances=logged_disturbances(out.disturbances, dist_count),
+                   disturbance_count=dist_count, disturbance_max=state.disturbance.maxima.copy(),
+                   disturbance_group_max=state.disturbance.group_max.copy())  # fmt: skip
 
 
 def _monitor_record(setup, out) -> MonitorRecord:  # noqa: ANN001
     n = setup.robot.n
     nc = len(setup.fdi.channels["controller"])
     visual = out.monitor_v.copy() if setup.fdi.est_v is not None else None
+    dist = out.monitor_d.copy() if setup.fdi.rule.model.enabled else None
     return MonitorRecord(
-        out.monitor_c[:, :, :nc].copy(), out.monitor_p[:, :, : 2 * n].copy(), visual
+        out.monitor_c[:, :, :nc].copy(), out.monitor_p[:, :, : 2 * n].copy(), visual, dist
     )
 
 

@@ -20,13 +20,15 @@ from ftaic.diagnosis.decision import (
     static_spe_decision,
     ukf_block_isolation,
 )
+from ftaic.diagnosis.disturbance import SENSOR_FAULT, disturbance_step, residuals_step
 from ftaic.diagnosis.dropout import dropout_step
 from ftaic.diagnosis.sequential import reset_cusums, sequential_test_step
 from ftaic.diagnosis.streaming import stream_tests_step
 from ftaic.fast.layouts import CHEBYSHEV, FDI_MONITOR, FDI_ON, STATIC_SPE
 from ftaic.fast.residual_tests import BIG, evaluate_test_into, static_spe_into
-from ftaic.fast.uaic import belief_update_into, errors_at_into, predict_into
-from ftaic.jit import inlined
+from ftaic.fast.robot import forward_dynamics_into
+from ftaic.fast.uaic import belief_update_into, errors_at_into, observe_into, predict_into
+from ftaic.jit import hot, inlined
 
 RECOVER_NONE, RECOVER_SENSOR = 2, 1  # codes of ftaic.vocabulary.RECOVERIES
 ENCODER, VELOCITY, CAMERA = 0, 1, 2  # codes of ftaic.vocabulary.SENSORS
@@ -125,6 +127,60 @@ def run_test(test, t, residual, excluded, fdi, det, k, tw, dec, out):
     dec.norms[t] = 0.0 if np.isnan(nz) else min(nz, BIG)  # as np.nan_to_num
 
 
+@hot
+def all_finite(x):
+    """Whether every entry of the vector ``x`` is finite."""
+    for i in range(x.shape[0]):
+        if not np.isfinite(x[i]):
+            return False
+    return True
+
+
+@hot
+def fill_nan(x):
+    for i in range(x.shape[0]):
+        x[i] = np.nan
+
+
+@inlined
+def disturbance_inputs(obs, st, y, u_prev, n, camera_due, J):
+    """What the disturbance rule's residuals need at this step: q̈ at the observer and at
+    the last readings (NaN where those are missing), g_v at the encoder readings (NaN off
+    the camera's frames or without them), into ``st.accel`` and ``st.camera`` (the
+    reference: :meth:`ftaic.diagnosis.disturbance_rule.DisturbanceRule.inputs`)."""
+    forward_dynamics_into(obs.robot, obs.chain, st.observer[:n], st.observer[n:], u_prev,
+                          st.accel[0])  # fmt: skip
+    if all_finite(st.previous):
+        forward_dynamics_into(obs.robot, obs.chain, st.previous[:n], st.previous[n:], u_prev,
+                              st.accel[1])  # fmt: skip
+    else:
+        fill_nan(st.accel[1])
+    if camera_due and all_finite(y[:n]):
+        observe_into(obs, y[:n], False, st.camera, J)
+    else:
+        fill_nan(st.camera)
+
+
+@inlined
+def disturbance_rule_step(model, obs, det, u_prev, work, out, k, alarm):
+    """The disturbance rule at step k (docs/fdi.md#disturbances): in "monitor" mode its
+    residuals only, recorded; else the shared :func:`disturbance_step`. Returns whether
+    the trial may isolate (its label is a sensor fault, or the rule does not run)."""
+    rule, cfg, y = model.fdi.disturbance, model.config, work.sensor.y
+    if not rule.enabled:
+        return True
+    st = det.disturbance
+    camera_due = model.sensors.camera_on and k % model.sensors.camera_period == 0
+    disturbance_inputs(obs, st, y, u_prev, cfg.n, camera_due, work.fe.J)
+    if cfg.fdi_mode == FDI_MONITOR:
+        residuals_step(rule, st, y, cfg.n, cfg.dt, k)
+        for c in range(st.residual.shape[0]):
+            out.monitor_d[k, c] = st.residual[c]
+        return False
+    label = disturbance_step(rule, st, det.counters, out.disturbances, y, alarm, cfg.n, cfg.dt, k)
+    return label == SENSOR_FAULT
+
+
 @inlined
 def isolate_and_recover(fdi, det, prec, dec, n, m, k, out):
     """The decision table at step k and, if it names a channel, its isolation (excluded,
@@ -142,9 +198,10 @@ def isolate_and_recover(fdi, det, prec, dec, n, m, k, out):
 
 
 @inlined
-def chebyshev_step(model, det, prec, work, out, k):
-    """The three residual tests; in "on" mode the decision table, isolation and recovery
-    (the sequential test starts afresh within an isolation's refractory rest)."""
+def chebyshev_step(model, obs, det, prec, u_prev, work, out, k):
+    """The three residual tests, the disturbance rule; in "on" mode the decision table,
+    isolation and recovery, unless the rule holds it back (the sequential test starts
+    afresh within an isolation's refractory rest)."""
     tests, fdi, cfg, dec, tw = model.tests, model.fdi, model.config, work.decision, work.test
     C, P, V = CONTROLLER, PROPRIOCEPTIVE, VISUAL
     if fdi.sequential and cfg.fdi_mode == FDI_ON and k < det.counters.refractory_until:
@@ -153,8 +210,10 @@ def chebyshev_step(model, det, prec, work, out, k):
     run_test(tests[P], P, work.iso.p.residual, det.excluded, fdi, det, k, tw, dec, out)
     run_test(tests[V], V, work.iso.v.residual, det.excluded, fdi, det, k, tw, dec, out)
     alarms = dec.alarms
-    record_alarm(out, dec, k, cfg.split, model.sweep, alarms[C] or alarms[P] or alarms[V])
-    if cfg.fdi_mode == FDI_ON:
+    alarm = alarms[C] or alarms[P] or alarms[V]
+    record_alarm(out, dec, k, cfg.split, model.sweep, alarm)
+    may_isolate = disturbance_rule_step(model, obs, det, u_prev, work, out, k, alarm)
+    if cfg.fdi_mode == FDI_ON and may_isolate:  # held back: no decision at all
         isolate_and_recover(fdi, det, prec, dec, cfg.n, cfg.m, k, out)
 
 
@@ -229,10 +288,12 @@ def fdi_step(model, obs, state, work, out, k, nis_dof):
         dropouts_step(model, det, work.sensor.y, out, k)
     isolation_estimators_step(fdi, obs, cfg, det, state.controller.u_prev,
                               work.sensor.y, model.sensors.camera_on, work.iso, work.belief)  # fmt: skip
+    u_prev = state.controller.u_prev
     if cfg.fdi_mode == FDI_MONITOR:
         record_monitor(model.tests[CONTROLLER].channels, work.innov.residual, work.iso, out, k)
+        disturbance_rule_step(model, obs, det, u_prev, work, out, k, False)
     elif fdi.method == STATIC_SPE:
         static_spe_step(fdi, cfg, model.sweep, det, prec, work.innov.residual, work.decision,
                         out, k)  # fmt: skip
     else:
-        chebyshev_step(model, det, prec, work, out, k)
+        chebyshev_step(model, obs, det, prec, u_prev, work, out, k)

@@ -16,6 +16,11 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ftaic.diagnosis.disturbance import (  # the disturbance rule's, shared by both paths
+    DisturbanceLog,
+    DisturbanceModel,
+    DisturbanceState,
+)
 from ftaic.diagnosis.dropout import DropoutLog  # the dropouts' log, shared by both paths
 from ftaic.sensors.injection import FaultTable  # the faults' layout, shared by both paths
 
@@ -214,6 +219,7 @@ class FDIModel(NamedTuple):
     drifts: np.ndarray  # (L,) the mean CUSUMs' drifts ν
     variance_ratio: float  # λ of the variance CUSUMs
     sequential_scales: np.ndarray  # (3, L + 1, D) scale × union level per family, channel
+    disturbance: DisturbanceModel  # the disturbance rule (docs/fdi.md#disturbances)
 
 
 CHEBYSHEV, STATIC_SPE, NIS = 0, 1, 2
@@ -298,6 +304,7 @@ class DetectorState(NamedTuple):
     dropout_row: np.ndarray  # (D,) int64: the log row of the channel's open dropout, −1
     cusum: np.ndarray  # (3, 2L + 1, D) the sequential test's accumulators
     cusum_max: np.ndarray  # (3, L + 1, D) their families' running maxima
+    disturbance: DisturbanceState  # the disturbance rule's (ftaic.diagnosis.disturbance)
 
 
 class TrialState(NamedTuple):
@@ -346,6 +353,8 @@ class DetectorOutputs(NamedTuple):
     event_test: np.ndarray  # (E,) int64: the test that decided (a code of TESTS)
     summary: np.ndarray  # (4, columns) the streamed summary (ftaic.diagnosis.streaming)
     dropouts: DropoutLog  # (E,) each: the dropouts kept (ftaic.diagnosis.dropout)
+    monitor_d: np.ndarray  # (Km, C) the disturbance rule's residuals (calibration)
+    disturbances: DisturbanceLog  # (E,) each: the disturbances kept
 
 
 class TrialOutputs(NamedTuple):

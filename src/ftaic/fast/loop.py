@@ -21,9 +21,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ftaic.diagnosis.disturbance import DisturbanceLog, DisturbanceState
 from ftaic.diagnosis.dropout import DropoutLog
 from ftaic.fast.aic import aic_action_update, aic_belief_update, aic_gradients_into, free_energy_aic
-from ftaic.fast.fdi import fdi_step
+from ftaic.fast.fdi import all_finite, fdi_step
 from ftaic.fast.layouts import (
     CHAIN,
     ESTIMATOR_AIC,
@@ -229,14 +230,17 @@ def trial_steps(model, state, work, out, k_begin, k_end, noise, fault_noise):
 def trial_state(batch, b):
     """Trial b's views of the batch's state arrays (inlined: a compiled function cannot
     return the counters' record)."""
-    p, c, d = batch.plant, batch.controller, batch.detector
+    p, c, d, z = batch.plant, batch.controller, batch.detector, batch.detector.disturbance
     return TrialState(
         PlantState(p.q[b], p.dq[b], p.held[b], p.held_set[b]),
         ControllerState(c.mu[b], c.mu_pp[b], c.mu_u[b], c.iota[b], c.prec[b], c.commands[b],
                         c.u_prev[b], c.ukf_x[b], c.ukf_P[b]),
         DetectorState(d.mu_p[b], d.mu_v[b], d.prec_p[b], d.prec_v[b], d.excluded[b],
                       d.counters[b], d.missing_run[b], d.dropout_row[b], d.cusum[b],
-                      d.cusum_max[b]),
+                      d.cusum_max[b],
+                      DisturbanceState(z.observer[b], z.previous[b], z.ring_q[b], z.ring_dq[b],
+                                       z.accel[b], z.camera[b], z.residual[b], z.z[b], z.g[b],
+                                       z.maxima[b], z.groups[b], z.group_max[b])),
     )  # fmt: skip
 
 
@@ -251,7 +255,9 @@ def trial_outputs(batch, b):
                         d.monitor_c[b], d.monitor_p[b], d.monitor_v[b], d.event_step[b],
                         d.event_sensor[b], d.event_channel[b], d.event_test[b],
                         d.summary[b], DropoutLog(d.dropouts.step[b], d.dropouts.sensor[b],
-                                                 d.dropouts.channel[b], d.dropouts.end[b])),
+                                                 d.dropouts.channel[b], d.dropouts.end[b]),
+                        d.monitor_d[b],
+                        DisturbanceLog(d.disturbances.start[b], d.disturbances.end[b])),
     )  # fmt: skip
 
 
@@ -274,14 +280,6 @@ def run_batch_kernel(model, state, out, k_begin, k_end, noise, fault_noise):
 
 
 STEP_OK, STEP_BAD_GOAL, STEP_BAD_PRECISION, STEP_NOT_FINITE = 0, 1, 2, 3
-
-
-@hot
-def all_finite(x):
-    for i in range(x.shape[0]):
-        if not np.isfinite(x[i]):
-            return False
-    return True
 
 
 @hot

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ftaic import vocabulary as V
+from ftaic.diagnosis.disturbance import disturbance_model
 from ftaic.fast.chain import pack_chain
 from ftaic.fast.layouts import (
     CHAIN,
@@ -85,6 +86,12 @@ PACKED: dict[str, str] = {
     "FDISettings.detector": "fdi.sequential",
     "FDISettings.sequential_drifts": "fdi.drifts",
     "FDISettings.variance_ratio": "fdi.variance_ratio",
+    "FDISettings.disturbance": "fdi.disturbance.enabled",
+    "DisturbanceSettings.observer_bandwidth": "fdi.disturbance.gain_q",
+    "DisturbanceSettings.window": "fdi.disturbance.window",
+    "DisturbanceSettings.lookback_steps": "fdi.disturbance.lookback",
+    "DisturbanceSettings.decision_steps": "fdi.disturbance.decision_steps",
+    "DisturbanceSettings.quiet_steps": "fdi.disturbance.quiet_steps",
     "IsolationSettings.exclusion_steps": "fdi.exclusion_steps",
     "IsolationSettings.dominance": "fdi.dominance",
     "UKFSettings.alpha": "ukf.Wm",
@@ -280,7 +287,8 @@ def pack_detector(setup, fdi_mode: str) -> tuple[FDIModel, tuple]:  # noqa: ANN0
         model = FDIModel(NIS if fdi is not None else CHEBYSHEV, recovery, False, alpha, 0,
                          refractory, dominance, np.zeros(3), placeholder, np.zeros(D),
                          np.zeros(D), placeholder, 0, False, np.zeros(1), 2.0,
-                         np.zeros((3, 2, D)))  # fmt: skip
+                         np.zeros((3, 2, D)),
+                         disturbance_model(None, None, np.zeros(1), 2.0, 1.0, n, m))  # fmt: skip
         return model, tests
     fs = fdi.settings
     prec_p = np.concatenate([np.full(n, fs.prop_encoder), np.full(n, fs.prop_velocity),
@@ -304,6 +312,7 @@ def pack_detector(setup, fdi_mode: str) -> tuple[FDIModel, tuple]:  # noqa: ANN0
         np.array(fdi.drifts, dtype=float),
         float(fs.variance_ratio),
         np.ascontiguousarray(fdi.sequential_scales, dtype=float),
+        fdi.rule.model,
     )
     packed = [pack_test(fdi.tests[name]) if name in fdi.tests else no_test() for name in V.TESTS]
     if fdi_mode == "monitor":  # the controller's monitored channels

@@ -13,6 +13,7 @@ import math
 
 from ftaic.fast.chain import (
     chain_end_effector_into,
+    chain_forward_dynamics_into,
     chain_gravity_into,
     chain_integrate_into,
 )
@@ -121,6 +122,16 @@ def end_effector_into(robot, chain_work, q, want_jac, p, J):
         chain_end_effector_into(robot.chain, chain_work, q, want_jac, p, J)
     else:
         planar_end_effector_into(robot.planar, q, want_jac, p, J)
+
+
+@hot
+def forward_dynamics_into(robot, chain_work, q, dq, u, ddq):
+    """q̈ = M(q)⁻¹ (u − C(q, q̇) q̇ − D q̇ − G(q)) into ``ddq`` (n,)."""
+    if robot.kind == CHAIN:
+        chain_forward_dynamics_into(robot.chain, chain_work, q, dq, u, ddq)
+    else:
+        ddq[0], ddq[1] = planar_forward_dynamics(robot.planar, q[0], q[1], dq[0], dq[1], u[0],
+                                                 u[1])  # fmt: skip
 
 
 @hot

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from ftaic.diagnosis.disturbance import QUIET_STEPS, DisturbanceSettings
 from ftaic.diagnosis.fdi import Calibration, FDISettings, FDISystem
 from ftaic.diagnosis.isolation import IsolationSettings
 from ftaic.errors import ConfigError
@@ -252,7 +253,20 @@ def fdi_settings(s: Scenario) -> FDISettings:
         sequential_drifts=tuple(f.sequential.drifts),
         variance_ratio=f.sequential.variance_ratio,
         scale_quantile=f.sequential.scale_quantile,
+        disturbance=disturbance_settings(s),
     )
+
+
+def disturbance_settings(s: Scenario) -> DisturbanceSettings | None:
+    """``[fdi.disturbance]`` when it is enabled (docs/fdi.md#disturbances)."""
+    d = s.fdi.disturbance
+    if not d.enabled:
+        return None
+    quiet = d.quiet_steps
+    if quiet is None:  # docs/fdi.md#disturbances: per-step moments do not outlast one
+        quiet = QUIET_STEPS if s.fdi.moments == "static" else s.n_steps + 1
+    return DisturbanceSettings(d.observer_bandwidth, d.window, d.lookback_steps,
+                               d.decision_steps, quiet)  # fmt: skip
 
 
 def camera_period(s: Scenario) -> int:

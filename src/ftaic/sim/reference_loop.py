@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ftaic.diagnosis.decision import CONTROLLER
+from ftaic.diagnosis.disturbance import logged_disturbances
 from ftaic.diagnosis.dropout import logged_dropouts
 from ftaic.diagnosis.fdi import FDIState
 from ftaic.diagnosis.isolation import NONE
@@ -65,6 +66,8 @@ class _Recorder:
             )
             if "visual" in out.residuals:
                 self._keep("visual", k, out.residuals["visual"][:, ch["visual"]])
+            if out.disturbance_residual is not None:
+                self._keep("disturbance", k, out.disturbance_residual)
             return
         for name, o in out.outcomes.items():
             t = TESTS.index(name)
@@ -125,11 +128,23 @@ class _Recorder:
         detector = self.detector_record(sweep, fdi_steps)
         if isinstance(fdi_state, FDIState) and self.setup.fdi.sequential:
             detector = replace(detector, sequential_max=fdi_state.cusum_max.copy())
+        if isinstance(fdi_state, FDIState) and self.setup.fdi.rule.model.enabled:
+            detector = _with_disturbances(detector, fdi_state)
         return (_with_dropouts(detector, fdi_state) if self.fdi_mode == "on" else detector), None
 
     def monitor_record(self) -> MonitorRecord:
         mon = self.monitor
-        return MonitorRecord(mon["controller"], mon["proprioceptive"], mon.get("visual"))
+        return MonitorRecord(mon["controller"], mon["proprioceptive"], mon.get("visual"),
+                             mon.get("disturbance"))  # fmt: skip
+
+
+def _with_disturbances(detector: DetectorRecord, fdi_state: FDIState) -> DetectorRecord:
+    """The record with the disturbance rule's log and per-run maxima."""
+    count = fdi_state.counters["disturbances"].astype(np.int64).copy()
+    st = fdi_state.disturbance
+    return replace(detector, disturbances=logged_disturbances(fdi_state.disturbance_log, count),
+                   disturbance_count=count, disturbance_max=st.maxima.copy(),
+                   disturbance_group_max=st.group_max.copy())  # fmt: skip
 
 
 def _with_dropouts(detector: DetectorRecord, fdi_state: Any) -> DetectorRecord:  # noqa: ANN401

@@ -48,6 +48,10 @@ class Isolation(NamedTuple):
     test: int
 
 
+def _rows(a: Array | None, i: int) -> Array | None:
+    return None if a is None else a[i : i + 1]
+
+
 @dataclass(frozen=True)
 class DetectorRecord:
     """What the detector did: per test (``"controller"``, ``"proprioceptive"``,
@@ -70,6 +74,13 @@ class DetectorRecord:
     #: the sequential test's per-run maxima of each raw statistic (B, 3 tests, L + 1
     #: families, D channels) (docs/fdi.md#the-sequential-test); None for the per-step test
     sequential_max: Array | None = None
+    #: the disturbance rule's (docs/fdi.md#disturbances): per trial the disturbances
+    #: (reported step, end step or −1: open) and their exact count; per run the maxima of
+    #: each raw statistic (B, L + 1, C) and of each group's statistic (B, 4) (calibration)
+    disturbances: list[list[tuple[int, int]]] | None = None
+    disturbance_count: Array | None = None
+    disturbance_max: Array | None = None
+    disturbance_group_max: Array | None = None
 
     def trial(self, i: int) -> DetectorRecord:
         return DetectorRecord(
@@ -82,6 +93,10 @@ class DetectorRecord:
             dropouts=None if self.dropouts is None else [self.dropouts[i]],
             dropout_count=None if self.dropout_count is None else self.dropout_count[i : i + 1],
             sequential_max=None if self.sequential_max is None else self.sequential_max[i : i + 1],
+            disturbances=None if self.disturbances is None else [self.disturbances[i]],
+            disturbance_count=_rows(self.disturbance_count, i),
+            disturbance_max=_rows(self.disturbance_max, i),
+            disturbance_group_max=_rows(self.disturbance_group_max, i),
         )
 
     def trial_dropouts(self) -> list[tuple[int, int, int, int]]:
@@ -111,10 +126,13 @@ class MonitorRecord:
     controller: Array
     proprioceptive: Array
     visual: Array | None
+    #: the disturbance rule's residuals (B, K, C) (docs/fdi.md#disturbances); None: not run
+    disturbance: Array | None = None
 
     def trial(self, i: int) -> MonitorRecord:
         visual = None if self.visual is None else self.visual[i]
-        return MonitorRecord(self.controller[i], self.proprioceptive[i], visual)
+        dist = None if self.disturbance is None else self.disturbance[i]
+        return MonitorRecord(self.controller[i], self.proprioceptive[i], visual, dist)
 
 
 @dataclass(frozen=True)
