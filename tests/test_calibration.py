@@ -39,6 +39,7 @@ pytestmark = pytest.mark.filterwarnings("ignore:.*belief update oscillates:UserW
 #: values for the leaves whose type gives none (an optional field, a list of tables)
 OTHER_VALUES: dict[str, Any] = {
     "fdi.sequential.variance_ratio": 3.0,
+    "fdi.disturbance.quiet_steps": 300,
     "sensors.camera.rate_hz": 100.0,
     "sensors.camera.gp_box_joints": [[-1.0, 1.0], [-1.0, 1.0]],
     "sensors.camera.gp_sigma": 0.01,

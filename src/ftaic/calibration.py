@@ -41,6 +41,7 @@ from ftaic.diagnosis.calibration import (
     load_calibration,
     save_calibration,
 )
+from ftaic.diagnosis.disturbance import DisturbanceCalibration, ResidualSums
 from ftaic.diagnosis.fdi import Calibration
 from ftaic.diagnosis.moments import MomentAccumulator
 from ftaic.diagnosis.sequential import scales_from_maxima
@@ -94,31 +95,53 @@ def run_maxima(results: Iterable[SimulationResult], tests: Sequence[str]) -> dic
 # -- a scenario --------------------------------------------------------------------------
 
 
-def _monitor_batch(args) -> dict[str, MomentAccumulator]:  # noqa: ANN001
+def _monitor_batch(args) -> tuple[dict[str, MomentAccumulator], ResidualSums | None]:  # noqa: ANN001
+    """A batch's moment accumulators, and the disturbance rule's residual sums (when it
+    runs)."""
     scenario, seeds, reference, threads = args
     setup = build_run(scenario, free_energy=False)
     r = run(setup, seeds, fdi_mode="monitor", record=(), reference=reference, workers=threads)
-    return accumulate_moments([r], pooled=False, into={})
+    return accumulate_moments([r], pooled=False, into={}), disturbance_sums(r, scenario)
 
 
-def _test_batch(args) -> dict[str, list[float]]:  # noqa: ANN001
-    scenario, seeds, tested, reference, threads = args
-    moments, scales = tested if isinstance(tested, tuple) else (tested, {})
-    cal = Calibration(moments, scales=scales)
+def disturbance_sums(r: SimulationResult, s: Scenario) -> ResidualSums | None:
+    """The rule's residual sums of healthy runs from step W on (None: the rule is off)."""
+    mon = r.monitor
+    if mon is None or mon.disturbance is None:
+        return None
+    sums = ResidualSums(mon.disturbance.shape[-1])
+    sums.add(mon.disturbance, s.fdi.disturbance.window)
+    return sums
+
+
+def _test_batch(args) -> tuple[dict[str, list[float]], np.ndarray | None]:  # noqa: ANN001
+    """Each test's run maxima, and the rule's group maxima (B, 4) when it runs."""
+    scenario, seeds, cal, reference, threads = args
     setup = build_run(scenario, free_energy=False).with_calibration(cal)
     r = run(setup, seeds, fdi_mode="test", record=(), reference=reference, workers=threads)
-    return run_maxima([r], list(moments))
+    assert r.detector is not None
+    return run_maxima([r], list(cal.moments)), r.detector.disturbance_group_max
 
 
-def _sequential_batch(args) -> np.ndarray:  # noqa: ANN001
-    """The sequential test's per-run maxima of each raw statistic (B, 3, L + 1, D) of a
-    batch tested with unit scales."""
-    scenario, seeds, moments, reference, threads = args
+def _sequential_batch(args) -> tuple[np.ndarray | None, np.ndarray | None]:  # noqa: ANN001
+    """The per-run maxima of each raw statistic of a batch tested with unit scales: the
+    sequential test's (B, 3, L + 1, D) and the disturbance rule's (B, L + 1, C)."""
+    scenario, seeds, moments, dist, reference, threads = args
     setup = build_run(scenario, free_energy=False)
-    setup = setup.with_calibration(Calibration(moments, scales=unit_scales(setup, moments)))
+    setup = setup.with_calibration(
+        Calibration(moments, scales=unit_scales(setup, moments), disturbance=dist)
+    )
     r = run(setup, seeds, fdi_mode="test", record=(), reference=reference, workers=threads)
-    assert r.detector is not None and r.detector.sequential_max is not None
-    return r.detector.sequential_max
+    assert r.detector is not None
+    return r.detector.sequential_max, r.detector.disturbance_max
+
+
+def unit_disturbance(sums: ResidualSums | None, families: int) -> DisturbanceCalibration | None:
+    """The rule's moments with scales of 1 and no level (calibration's second pass)."""
+    if sums is None:
+        return None
+    mean, sd = sums.moments()
+    return DisturbanceCalibration(mean, sd, np.ones((families, mean.size)), np.full(4, np.inf))
 
 
 def unit_scales(setup: RunSetup, moments: dict) -> dict[str, np.ndarray]:  # noqa: ANN001
@@ -195,35 +218,61 @@ def calibrate(
         )
     workers = min(2, os.cpu_count() or 1) if workers is None else workers
     procs, threads = (workers, 1) if reference else (1, workers)
-    sequential = f.detector == "sequential"
-    total = runs * (2 if sequential else 1) + threshold_runs
+    sequential, rule = f.detector == "sequential", f.disturbance.enabled
+    total = runs * (2 if sequential or rule else 1) + threshold_runs
     seeds = calibration_seeds(MOMENTS_KEY, runs)
-    jobs = [(healthy, seeds[i : i + BATCH], reference, threads) for i in range(0, runs, BATCH)]
+    batches = [seeds[i : i + BATCH] for i in range(0, runs, BATCH)]
+    jobs = [(healthy, batch, reference, threads) for batch in batches]
     parts, done = _map(_monitor_batch, jobs, procs, progress, 0, total)
-    moments = {name: acc.moments(f.moments) for name, acc in _merge(parts).items()}
+    moments = {name: acc.moments(f.moments) for name, acc in _merge([p[0] for p in parts]).items()}
+    families = len(f.sequential.drifts) + 1
+    dist = unit_disturbance(_merge_sums([p[1] for p in parts]), families)
     scales: dict[str, np.ndarray] = {}
-    if sequential:
-        seq_jobs = [(healthy, seeds[i : i + BATCH], moments, reference, threads)
-                    for i in range(0, runs, BATCH)]  # fmt: skip
+    if sequential or rule:  # the same runs tested with unit scales: each statistic's scale
+        seq_jobs = [(healthy, batch, moments, dist, reference, threads) for batch in batches]
         outs, done = _map(_sequential_batch, seq_jobs, procs, progress, done, total)
-        scales = scales_of(np.concatenate(outs), moments, f.sequential.scale_quantile)
+        q = f.sequential.scale_quantile
+        if sequential:
+            scales = scales_of(np.concatenate([o[0] for o in outs]), moments, q)
+        if dist is not None:
+            rule_scales = scales_from_maxima(np.concatenate([o[1] for o in outs]), q)
+            dist = dataclasses.replace(dist, scales=rule_scales)
     maxima: dict[str, np.ndarray] = {}
     if threshold_runs > 0:
         seeds = calibration_seeds(THRESHOLD_KEY, threshold_runs)
-        tested = (moments, scales) if sequential else moments
+        tested = Calibration(moments, scales=scales, disturbance=dist)
         test_jobs = [(healthy, seeds[i : i + BATCH], tested, reference, threads)
                      for i in range(0, threshold_runs, BATCH)]  # fmt: skip
         outs, done = _map(_test_batch, test_jobs, procs, progress, done, total)
-        for name in outs[0]:
-            maxima[name] = np.concatenate([o[name] for o in outs]) / (1.0 if sequential else f.alpha)
+        for name in outs[0][0]:
+            maxima[name] = np.concatenate([o[0][name] for o in outs]) / (1.0 if sequential else f.alpha)
+        if dist is not None:  # each group's level: the largest of its threshold runs
+            dist = dataclasses.replace(dist, levels=np.concatenate([o[1] for o in outs]).max(0))
+    return _scenario_calibration(scenario, moments, scales, maxima, dist, runs, threshold_runs)
+
+
+def _merge_sums(parts: list[ResidualSums | None]) -> ResidualSums | None:
+    if parts[0] is None:
+        return None
+    total = parts[0]
+    for part in parts[1:]:
+        total = total.merge(part)  # type: ignore[arg-type]
+    return total
+
+
+def _scenario_calibration(scenario: Scenario, moments: dict, scales: dict, maxima: dict,  # noqa: ANN001
+                          dist: DisturbanceCalibration | None, runs: int,
+                          threshold_runs: int) -> tuple[Calibration, dict]:  # fmt: skip
+    """The calibration of the phases' results and its file's meta data."""
+    f = scenario.fdi
     tests = [t for t in f.tests if t in maxima]
     union = np.max(np.stack([maxima[t] for t in tests]), axis=0) if tests else np.zeros(0)
     levels: dict[str, float] = {t: float(maxima[t].max()) for t in tests}
     level = float(union.max()) if union.size else 1.0
-    if sequential:  # the union level of the CUSUMs, none of the per-step test's
-        cal = Calibration(moments, {}, 1.0, scales, level)
+    if f.detector == "sequential":  # the union level of the CUSUMs, none of the per-step test's
+        cal = Calibration(moments, {}, 1.0, scales, level, dist)
     else:
-        cal = Calibration(moments, levels, level)
+        cal = Calibration(moments, levels, level, disturbance=dist)
     meta = {"scenario": scenario.name, "key": calibration_key(scenario), "runs": runs,
             "threshold_runs": threshold_runs, "moments": f.moments, "detector": f.detector,
             "union_run_max": union.tolist(), "format": FORMAT_VERSION}  # fmt: skip
@@ -317,8 +366,10 @@ def _spe_max(residual: np.ndarray, n: int) -> np.ndarray:
 
 def _trial_runs(campaign, variant, base, indices, fdi_mode, reference, progress, done):  # noqa: ANN001
     """The variant's calibration trials ``indices`` one at a time (a generator of results);
-    the sequential test's without their disturbances (docs/fdi.md#the-sequential-test)."""
-    undisturbed = base.scenario.fdi.detector == "sequential"
+    the sequential test's and the disturbance rule's without their disturbances
+    (docs/fdi.md#the-sequential-test, docs/fdi.md#disturbances)."""
+    f = base.scenario.fdi
+    undisturbed = f.detector == "sequential" or f.disturbance.enabled
     for count, j in enumerate(indices, 1):
         trial = calibration_trial(campaign, j)
         if undisturbed:
@@ -340,43 +391,72 @@ def calibrate_variant(
     """Run the variant's healthy calibration trials, one at a time, on either path."""
     f = base.scenario.fdi
     runs = f.calibration_runs
-    sequential = f.method == "chebyshev" and f.detector == "sequential"
-    run_level = f.method == "chebyshev" and (f.run_level == "max" or sequential)
+    chebyshev = f.method == "chebyshev"
+    sequential = chebyshev and f.detector == "sequential"
+    rule = chebyshev and f.disturbance.enabled
+    run_level = chebyshev and (f.run_level == "max" or sequential or rule)
     extra_runs = f.threshold_runs if run_level else 0
-    total = runs * (2 if sequential else 1) + extra_runs
+    total = runs * (2 if sequential or rule else 1) + extra_runs
     report = (lambda done, _: progress(done, total)) if progress else None
-    spe, acc = np.zeros(3), dict[str, MomentAccumulator]()
+    spe, acc, sums = np.zeros(3), dict[str, MomentAccumulator](), []
     for r in _trial_runs(campaign, variant, base, range(runs), "monitor", reference, report, 0):
         accumulate_moments([r], pooled=f.moments == "static", into=acc)
+        sums.append(disturbance_sums(r, base.scenario))
         if variant.static_thresholds == "healthy_max":
             spe = np.maximum(spe, _spe_max(r.monitor.controller[0], base.robot.n))
     thresholds = (
         tuple(float(x) for x in spe) if variant.static_thresholds == "healthy_max" else None
     )
-    if f.method != "chebyshev":
+    if not chebyshev:
         return VariantCalibration(None, thresholds)  # type: ignore[arg-type]
     moments = {n: a.moments(f.moments) for n, a in acc.items() if not f.tests or n in f.tests}
-    cal = Calibration(moments=moments)
-    done = runs
-    if sequential:  # the calibration trials again, tested: each statistic's scale
-        tested = base.with_calibration(Calibration(moments, scales=unit_scales(base, moments)))
-        trials = _trial_runs(campaign, variant, tested, range(runs), "test", reference, report,
-                             done)  # fmt: skip
-        run_max = np.concatenate([r.detector.sequential_max for r in trials])
-        cal = Calibration(moments, scales=scales_of(run_max, moments, f.sequential.scale_quantile))
-        done += runs
+    dist = unit_disturbance(_merge_sums(sums), len(f.sequential.drifts) + 1)
+    cal = Calibration(moments=moments, disturbance=dist)
+    if sequential or rule:  # the calibration trials again, tested: each statistic's scale
+        cal = _variant_scales(campaign, variant, base, cal, reference, report)
     if extra_runs:
-        tested = base.with_calibration(cal)
-        indices = range(THRESHOLD_OFFSET, THRESHOLD_OFFSET + extra_runs)
-        trials = _trial_runs(campaign, variant, tested, indices, "test", reference, report, done)
-        maxima = run_maxima(trials, list(moments))
-        level = max(max(v) for v in maxima.values())
-        if sequential:
-            cal = Calibration(moments, {}, 1.0, cal.scales, level)
-        else:
-            levels = {name: max(v) / f.alpha for name, v in maxima.items()}
-            cal = Calibration(moments, levels, level / f.alpha)
+        done = runs * (2 if sequential or rule else 1)
+        cal = _variant_levels(campaign, variant, base, cal, reference, report, done)
     return VariantCalibration(cal, thresholds)  # type: ignore[arg-type]
+
+
+def _variant_scales(campaign, variant, base, cal, reference, report) -> Calibration:  # noqa: ANN001
+    """The calibration trials tested with unit scales: the sequential test's and the
+    disturbance rule's scales, each statistic's quantile of its per-run maxima."""
+    f, runs = base.scenario.fdi, base.scenario.fdi.calibration_runs
+    moments, q = cal.moments, f.sequential.scale_quantile
+    tested = base.with_calibration(dataclasses.replace(cal, scales=unit_scales(base, moments)))
+    trials = list(_trial_runs(campaign, variant, tested, range(runs), "test", reference, report,
+                              runs))  # fmt: skip
+    if f.detector == "sequential":
+        run_max = np.concatenate([r.detector.sequential_max for r in trials])
+        cal = dataclasses.replace(cal, scales=scales_of(run_max, moments, q))
+    if cal.disturbance is not None:
+        rule_max = np.concatenate([r.detector.disturbance_max for r in trials])
+        cal = dataclasses.replace(cal, disturbance=dataclasses.replace(
+            cal.disturbance, scales=scales_from_maxima(rule_max, q)))  # fmt: skip
+    return cal
+
+
+def _variant_levels(campaign, variant, base, cal, reference, report, done) -> Calibration:  # noqa: ANN001
+    """The threshold trials tested with the calibration so far: the run level (per-step
+    test), the union level (sequential test), the disturbance rule's group levels."""
+    f = base.scenario.fdi
+    indices = range(THRESHOLD_OFFSET, THRESHOLD_OFFSET + f.threshold_runs)
+    trials = list(_trial_runs(campaign, variant, base.with_calibration(cal), indices, "test",
+                              reference, report, done))  # fmt: skip
+    maxima = run_maxima(trials, list(cal.moments))
+    level = max(max(v) for v in maxima.values())
+    if cal.disturbance is not None:
+        group_max = np.concatenate([r.detector.disturbance_group_max for r in trials]).max(0)
+        cal = dataclasses.replace(cal, disturbance=dataclasses.replace(cal.disturbance,
+                                                                       levels=group_max))  # fmt: skip
+    if f.detector == "sequential":
+        return Calibration(cal.moments, {}, 1.0, cal.scales, level, cal.disturbance)
+    if f.run_level != "max":  # the rule's levels only: the per-step test keeps its own
+        return cal
+    levels = {name: max(v) / f.alpha for name, v in maxima.items()}
+    return Calibration(cal.moments, levels, level / f.alpha, disturbance=cal.disturbance)
 
 
 def variant_setup(campaign: Campaign, variant: Variant, vc: VariantCalibration | None) -> RunSetup:

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ftaic.diagnosis.disturbance import DisturbanceCalibration, channel_count
 from ftaic.diagnosis.fdi import Calibration
 from ftaic.diagnosis.moments import ResidualMoments
 from ftaic.errors import ConfigError
@@ -35,7 +36,7 @@ from ftaic.scenario import Scenario
 
 CALIBRATION_ENTROPY = 20_210_604  # fixed: calibration never shares a stream with a run
 MOMENTS_KEY, THRESHOLD_KEY = 1, 2
-FORMAT_VERSION = 2  # 2: the sequential test's scales and level
+FORMAT_VERSION = 3  # 2: the sequential test's scales and level; 3: the disturbance rule's
 
 
 #: ``[fdi]`` fields that change what a calibration stores (its moments, levels, union level)
@@ -53,6 +54,9 @@ KEY_FDI_FIELDS: dict[str, str] = {
     "CUSUMs, whose scales only a sequential calibration stores",
     "sequential": "the CUSUMs' drifts, variance ratio and scale quantile make the scales and "
     "the sequential level",
+    "disturbance": "the disturbance rule's residuals (observer bandwidth, window) make its "
+    "moments, scales and levels, and with it on the calibration runs have no disturbances "
+    "(its decision settings are keyed too: a whole section)",
 }
 #: ``[fdi]`` fields that do not, and why
 NOT_KEY_FDI_FIELDS: dict[str, str] = {
@@ -83,9 +87,13 @@ NOT_KEY_SCENARIO_FIELDS: dict[str, str] = {
 def healthy_scenario(s: Scenario) -> Scenario:
     """What calibration runs: the scenario with its faults removed and its Chebyshev tests
     on (``enabled``, ``method = "chebyshev"``; a static_spe scenario needs no calibration,
-    and one asked for all the same is the Chebyshev tests')."""
+    and one asked for all the same is the Chebyshev tests'); with the disturbance rule on,
+    its disturbances removed too (the rule is calibrated on runs without them,
+    docs/fdi.md#disturbances)."""
     data = s.model_dump()
     data["faults"] = []
+    if s.fdi.disturbance.enabled:
+        data["disturbances"] = []
     data["fdi"].update(enabled=True, method="chebyshev", calibration=None)
     return s.updated(data)
 
@@ -119,6 +127,9 @@ def save_calibration(cal: Calibration, meta: dict, path: Path) -> None:
         arrays[f"{name}__cov"] = m.cov
     for name, scale in cal.scales.items():
         arrays[f"{name}__scales"] = np.asarray(scale, dtype=float)
+    if cal.disturbance is not None:
+        for part in ("mean", "sd", "scales", "levels"):
+            arrays[f"disturbance__{part}"] = np.asarray(getattr(cal.disturbance, part), float)
     meta = dict(
         meta,
         levels=cal.levels,
@@ -147,6 +158,10 @@ def load_calibration(path: str | Path) -> tuple[Calibration, dict]:
             }
             scales = {name: np.array(data[f"{name}__scales"]) for name in meta["kinds"]
                       if f"{name}__scales" in data}  # fmt: skip
+            dist = None
+            if "disturbance__mean" in data:
+                dist = DisturbanceCalibration(*(np.array(data[f"disturbance__{part}"])
+                                                for part in ("mean", "sd", "scales", "levels")))  # fmt: skip
     except FileNotFoundError:
         raise ConfigError(
             f"{path}: no such calibration file; run `ftaic calibrate` first"
@@ -156,7 +171,7 @@ def load_calibration(path: str | Path) -> tuple[Calibration, dict]:
             f"{path}: not a calibration file written by `ftaic calibrate` ({exc})"
         ) from None
     level = float(meta.get("sequential_level", 1.0))
-    return Calibration(moments, meta["levels"], meta["union_level"], scales, level), meta
+    return Calibration(moments, meta["levels"], meta["union_level"], scales, level, dist), meta
 
 
 def _test_widths(s: Scenario) -> dict[str, int]:
@@ -192,7 +207,19 @@ def calibration_problem(cal: Calibration, meta: dict, s: Scenario) -> str | None
     levels = [cal.union_level, cal.sequential_level, *cal.levels.values()]
     if not all(np.isfinite(levels)):
         return "its levels are not finite"
-    return None
+    return _disturbance_problem(cal, s)
+
+
+def _disturbance_problem(cal: Calibration, s: Scenario) -> str | None:
+    """Why the disturbance rule of ``s`` cannot use the calibration (None: it can)."""
+    if not s.fdi.disturbance.enabled:
+        return None
+    if cal.disturbance is None:
+        return "it has no constants of the disturbance rule"
+    from ftaic.robots import ROBOT_DIMS
+
+    n, m = ROBOT_DIMS[s.robot.model]
+    return cal.disturbance.problem(channel_count(n, m), len(s.fdi.sequential.drifts) + 1)
 
 
 def cached_calibration_path(s: Scenario) -> Path:
