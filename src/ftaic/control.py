@@ -28,6 +28,8 @@ from typing import Any, NamedTuple, Self
 import numba
 import numpy as np
 
+from ftaic.diagnosis.decision import new_counters
+from ftaic.diagnosis.disturbance import LABELS, new_disturbance_state
 from ftaic.errors import ConfigError
 from ftaic.fast.layouts import FDI_OFF
 from ftaic.fast.loop import STEP_BAD_GOAL, STEP_BAD_PRECISION, STEP_OK
@@ -94,13 +96,18 @@ class StepDiagnosis(NamedTuple):
     ``"proprioceptive"``, ``"visual"``), its alarm; ``isolated``: the (sensor, channel)
     isolated and recovered at this step (channel None: the whole sensor), else None;
     ``dropouts``: the (sensor, channel) declared dropped out at this step; ``missing``: the
-    channels in a dropout that has not ended."""
+    channels in a dropout that has not ended; ``disturbance``: the disturbance rule reports
+    a disturbance (an external torque: nothing isolated, docs/fdi.md#disturbances) at this
+    step; ``label``: the rule's label of the run (``"nothing"``, ``"pending"``,
+    ``"disturbance"``, ``"sensor_fault"``; None without the rule)."""
 
     alarm: bool
     alarms: dict[str, bool]
     isolated: tuple[str, int | None] | None
     dropouts: tuple[tuple[str, int], ...]
     missing: tuple[tuple[str, int], ...]
+    disturbance: bool = False
+    label: str | None = None
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:
@@ -274,8 +281,13 @@ class UAICStepper:
         det.mu_p[0], det.mu_v[0] = x0, x0
         det.prec_p[0], det.prec_v[0] = fdi.prec_p, fdi.prec_v
         det.excluded[0] = False
-        det.counters[0] = 0
+        det.counters[0] = new_counters(1)[0]
         det.missing_run[0], det.dropout_row[0] = 0, -1
+        n, rule = self._n, fdi.disturbance
+        fresh = new_disturbance_state(x0[None, :n], x0[None, n:], det.disturbance.camera.shape[1],
+                                      rule.window, rule.drifts.shape[0])  # fmt: skip
+        for now, start in zip(det.disturbance, fresh, strict=True):
+            now[...] = start
 
     def step(self, reading: Reading | Array, goal: Array) -> Array:
         """One control step; returns the torque to apply, shape (n,), finite.
@@ -339,7 +351,9 @@ class UAICStepper:
         new = range(self._counts[1], min(int(counters["dropouts"]), log.step.shape[1]))
         dropouts = tuple((SENSORS[int(log.sensor[0, r])], int(log.channel[0, r])) for r in new)
         missing = tuple(self._channel_name(int(i)) for i in np.flatnonzero(det.dropout_row[0] >= 0))
-        return StepDiagnosis(any(alarms.values()), alarms, isolated, dropouts, missing)
+        label = LABELS[int(counters["label"])] if self._model.fdi.disturbance.enabled else None
+        return StepDiagnosis(any(alarms.values()), alarms, isolated, dropouts, missing,
+                             label == "disturbance", label)  # fmt: skip
 
     def _channel_name(self, i: int) -> tuple[str, int]:
         """(sensor, channel) of stacked channel i of [y_q, y_q̇, y_v]."""

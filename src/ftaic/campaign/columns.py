@@ -174,8 +174,9 @@ DETECTOR_ONLY = (
 #: columns appended after the table was first declared (each later group goes at the end)
 ISOLATIONS = "Isolations of the fault (fault trials; appended columns)"
 FAULT_SIZE = "Size of the fault (fault trials; appended columns)"
+DISTURBANCES = "Disturbances told from sensor faults (appended columns; null without the rule)"
 #: groups of columns appended after the table's first version (trial.py builds them earlier)
-APPENDED = (ISOLATIONS, FAULT_SIZE)
+APPENDED = (ISOLATIONS, FAULT_SIZE, DISTURBANCES)
 
 
 def _c(
@@ -347,6 +348,26 @@ COLUMNS: tuple[Column, ...] = (
         "its onset; a drift: when rate·t does); negative: detected before",
         FAULT_SIZE,
     ),
+    _c("disturbances", FLOAT, "", "disturbances the rule reported in the run "
+       "(docs/fdi.md#disturbances)", DISTURBANCES),
+    _c(
+        "disturbance_delay_s",
+        FLOAT,
+        "s",
+        "from the block's onset to the first disturbance reported at or after it (null: no "
+        "block, or none reported)",
+        DISTURBANCES,
+    ),
+    _c(
+        "block_isolations",
+        FLOAT,
+        "",
+        "isolation events from the block's onset to 0.2 s after its end (blocked trials): the "
+        "block reported as a sensor fault",
+        DISTURBANCES,
+    ),
+    _c("fault_as_disturbance", BOOL, "", "a disturbance reported between the fault's onset "
+       "and 0.2 s after its end (fault trials)", DISTURBANCES),
 )
 NAMES: tuple[str, ...] = tuple(c.name for c in COLUMNS)
 _BY_NAME: dict[str, Column] = {c.name: c for c in COLUMNS}

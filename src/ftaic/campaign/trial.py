@@ -102,6 +102,33 @@ def fault_isolations(events: list[tuple[int, int, int]], count: int, k0: int) ->
     return {"n_isolations": float(n), "multiple_isolations": n > 1}
 
 
+def disturbance_columns(r, s, trial: Trial, k0: int,  # noqa: ANN001 - a result, a Scenario
+                        events: list[tuple[int, int, int]]) -> dict[str, Any]:  # fmt: skip
+    """The disturbance rule's columns (null without it, and where they do not apply):
+    disturbances reported, the delay from the block's onset, isolations during the block, a
+    fault reported as one."""
+    out: dict[str, Any] = {"disturbances": np.nan, "disturbance_delay_s": np.nan,
+                           "block_isolations": np.nan, "fault_as_disturbance": None}  # fmt: skip
+    det = r.detector
+    if det is None or det.disturbances is None or det.disturbance_count is None:
+        return out
+    reported = [start for start, _ in det.disturbances[0]]
+    out["disturbances"] = float(det.disturbance_count[0])
+    grace = round(DETECTION_GRACE_S / s.simulation.dt)
+    if trial.disturbances:
+        d = trial.disturbances[0]
+        kb = s.step_of(d["t_start"])
+        kb_end = s.step_of(d["t_start"] + d["duration"]) + grace
+        after = [k for k in reported if k >= kb]
+        out["disturbance_delay_s"] = (after[0] - kb) * s.simulation.dt if after else np.nan
+        out["block_isolations"] = float(sum(1 for k, _, _ in events if kb <= k <= kb_end))
+    if trial.fault is not None:
+        f = trial.fault
+        k_end = r.t.shape[-1] if f.get("t_end") is None else s.step_of(f["t_end"])
+        out["fault_as_disturbance"] = any(k0 <= k <= k_end + grace for k in reported)
+    return out
+
+
 def _detector_only(setup: RunSetup, sweep: list[float]) -> dict[str, Any]:
     """A healthy trial again with the detector alone (fdi "test": no isolation, no recovery
     acting on the loop): the false-alarm rates the Chebyshev bound speaks about."""
@@ -182,6 +209,7 @@ def _metrics(campaign: Campaign, variant: Variant, setup: RunSetup, trial: Trial
         out["fault_size_sigma"] = fault_size_sigma(r, s, 0)
         k4 = four_sigma_step(r, s, 0)
         out["delay_4sigma_s"] = (first_post - k4) * dt if detected and k4 is not None else np.nan
+    out.update(disturbance_columns(r, s, trial, k0, events))
     if trial.healthy and fdi_on and variant.kind == "scenario" and s.fdi.method == "chebyshev":
         out.update(_detector_only(setup, sweep))
     out["events"] = n_events

@@ -222,4 +222,18 @@ def fdi_summary(result: SimulationResult, scenario: Scenario) -> dict:
         "n_dropouts": 0
         if result.detector is None or result.detector.dropout_count is None
         else int(result.detector.dropout_count[0]),
+        **disturbance_reports(result),
     }
+
+
+def disturbance_reports(result: SimulationResult) -> dict:
+    """The disturbance rule's fields of ``summary.json`` (none without the rule): every
+    disturbance as ``{time, end_time}`` (end_time None: still reported at the run's end) and
+    their count (docs/fdi.md#disturbances)."""
+    det = result.detector
+    if det is None or det.disturbances is None or det.disturbance_count is None:
+        return {}
+    dt = float(result.t[1] - result.t[0])
+    reports = [{"time": k * dt, "end_time": None if end < 0 else end * dt}
+               for k, end in det.disturbances[0]]  # fmt: skip
+    return {"disturbances": reports, "n_disturbances": int(det.disturbance_count[0])}
