@@ -41,6 +41,7 @@ VARIANTS = [
     "uaic_dyn_norec",
     "uaic_dyn_rl",
     "uaic_dyn_seq",
+    "uaic_dyn_seq_dist",
     "ukf_nis",
     "ukf_nis_norec",
 ]
@@ -101,6 +102,10 @@ def test_paper_mc_variants_are_what_their_names_say(paper: Campaign):
     seq = s["uaic_dyn_seq"]
     assert seq.fdi.detector == "sequential" and seq.controller.prediction == "dynamics"
     assert seq.fdi.moments == "static"
+    assert not seq.fdi.disturbance.enabled
+    dist = s["uaic_dyn_seq_dist"]
+    assert dist.fdi.disturbance.enabled and dist.fdi.detector == "sequential"
+    assert dist.model_dump(exclude={"fdi"}) == seq.model_dump(exclude={"fdi"})
     assert paper.variant("aic_static").title == "AIC + static εᵀPε threshold"
 
 

@@ -16,6 +16,7 @@ import pytest
 
 from ftaic import vocabulary as V
 from ftaic.baselines.ukf import UKFSettings
+from ftaic.diagnosis.disturbance import DisturbanceSettings
 from ftaic.diagnosis.fdi import FDISettings, FDISystem
 from ftaic.diagnosis.isolation import IsolationSettings
 from ftaic.fast.pack import NOT_PACKED, PACKED, pack_model
@@ -29,7 +30,7 @@ from ftaic.sim.build import build_run
 from .conftest import SCENARIOS, shortened
 
 CLASSES = (UAICSettings, PIDGains, ActionPrior, AICSettings, EstimatorSettings, FDISettings,
-           IsolationSettings, UKFSettings, SensorSuite)  # fmt: skip
+           IsolationSettings, DisturbanceSettings, UKFSettings, SensorSuite)  # fmt: skip
 CHOICES = {"prediction": V.PREDICTIONS, "belief_start": V.BELIEF_STARTS,
            "recovery": V.RECOVERIES, "method": V.DETECTION_METHODS,
            "threshold_form": V.THRESHOLD_FORMS, "i_clamp": ("symmetric", "upper"),
@@ -120,6 +121,13 @@ def perturbed_setup(cls, field: str):
         if field in ("kappa_mu", "prec_x"):  # FDISystem sets them from its own settings
             return None
         return base, dataclasses.replace(base, fdi=new)
+    if cls is DisturbanceSettings:  # the rule's: on in both, one field changed
+        rule = DisturbanceSettings()
+        changed = dataclasses.replace(rule, **{field: other(field, getattr(rule, field))})
+        on, new = (FDISystem(dataclasses.replace(fdi.settings, disturbance=r), fdi.est_p.settings,
+                             ctrl.camera, ctrl.robot, fdi.n, fdi.m, True, None)
+                   for r in (rule, changed))  # fmt: skip
+        return dataclasses.replace(base, fdi=on), dataclasses.replace(base, fdi=new)
     if cls in (FDISettings, IsolationSettings):
         fs = fdi.settings
         if cls is IsolationSettings:
@@ -129,6 +137,8 @@ def perturbed_setup(cls, field: str):
             fs2 = dataclasses.replace(fs, isolation=iso)
         elif field == "isolation":
             fs2 = dataclasses.replace(fs, isolation=IsolationSettings(exclusion_steps=99))
+        elif field == "disturbance":
+            fs2 = dataclasses.replace(fs, disturbance=DisturbanceSettings())
         else:
             fs2 = dataclasses.replace(fs, **{field: other(field, getattr(fs, field))})
         new = FDISystem(fs2, fdi.est_p.settings, ctrl.camera, ctrl.robot, fdi.n, fdi.m, True, None)
