@@ -404,3 +404,17 @@ def test_a_full_disk_stops_the_campaign_in_one_line_keeping_what_is_written(tmp_
     assert "Traceback" not in res.stderr and res.stderr.count("error:") == 1
     assert "cannot write into" in res.stderr and "--resume" in res.stderr
     assert not [p for p in out.rglob("*") if ".tmp" in p.name]
+
+
+def test_the_dask_worker_timeout_is_read_once_and_checked(monkeypatch):
+    from ftaic.campaign.runner import worker_timeout
+    from ftaic.errors import ConfigError
+
+    monkeypatch.setenv("FTAIC_DASK_WORKER_TIMEOUT", "2.5")
+    assert worker_timeout() == 2.5
+    monkeypatch.delenv("FTAIC_DASK_WORKER_TIMEOUT")
+    assert worker_timeout() == 60.0
+    for bad in ("abc", "0", "-3", "nan"):
+        monkeypatch.setenv("FTAIC_DASK_WORKER_TIMEOUT", bad)
+        with pytest.raises(ConfigError, match="FTAIC_DASK_WORKER_TIMEOUT: got"):
+            worker_timeout()

@@ -140,12 +140,27 @@ LOST = frozenset({"KilledWorker", "CommClosedError", "FutureCancelledError",
                   "FuturesCancelledError", "CancelledError"})  # fmt: skip
 
 
+def worker_timeout() -> float:
+    """``FTAIC_DASK_WORKER_TIMEOUT`` (s, default 60): how long a cluster may have no worker."""
+    text = os.environ.get("FTAIC_DASK_WORKER_TIMEOUT", "60")
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not value > 0:
+        raise ConfigError(
+            f"FTAIC_DASK_WORKER_TIMEOUT: got {text!r}; expected a positive number of seconds"
+        )
+    return value
+
+
 class _Dask:
     """A Dask distributed client: ``local:N`` starts a LocalCluster of N processes."""
 
     def __init__(self, address: str) -> None:
         from dask.distributed import Client, LocalCluster
 
+        self.worker_timeout = worker_timeout()
         self.cluster = None
         if address.startswith("local:"):
             try:
@@ -173,7 +188,7 @@ class _Dask:
     def _wait_for_a_worker(self, address: str) -> None:
         """A scheduler without workers would leave the campaign waiting without a word: wait
         ``FTAIC_DASK_WORKER_TIMEOUT`` s (default 60) for one, then say so."""
-        timeout = float(os.environ.get("FTAIC_DASK_WORKER_TIMEOUT", "60"))
+        timeout = self.worker_timeout
         try:
             self.client.wait_for_workers(1, timeout=timeout)
         except (TimeoutError, OSError):
@@ -192,7 +207,7 @@ class _Dask:
         one-line ConfigError: the finished trials are kept, ``--resume`` continues."""
         from dask.distributed import wait
 
-        timeout = float(os.environ.get("FTAIC_DASK_WORKER_TIMEOUT", "60"))
+        timeout = self.worker_timeout
         pending, alone_since = set(futures), None
         while pending:
             try:
