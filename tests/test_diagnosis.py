@@ -856,7 +856,7 @@ def test_isolation_step_without_an_alarm_leaves_the_state_alone(fdi_system):
         )
         for name, ch in fdi.channels.items()
     }
-    sensor, channel, test, same = fdi._isolation(k, state, quiet, B)
+    sensor, channel, test, same = fdi._isolation(k, state, quiet, np.ones(B, dtype=bool))
     assert sensor.tolist() == [NONE] * B and channel.tolist() == [WHOLE_SENSOR] * B
     assert test.tolist() == [NONE] * B  # no test decided anything
     assert same.excluded is state.excluded
@@ -1103,3 +1103,18 @@ def test_velocity_freeze_uses_the_velocity_sigma_and_non_freezes_count_from_onse
     expected = next(k for k in range(K0_OBS, K_OBS) if abs(moving.dq[k, 1] - frozen) > 3 * SIGMA_Q)
     assert observable_step(moving, s, 0) == expected
     assert observable_step(still, fault_scenario(kind="bias"), 0) == K0_OBS
+
+
+def test_a_trial_the_disturbance_rule_holds_back_is_not_decided_on(fdi_system):
+    """FDISystem._isolation with ``may_isolate`` False for a trial: its decision table does
+    not run (no isolation, its exclusion count untouched), the others' does."""
+    fdi = fdi_system
+    B, k = 2, 17
+    state = fdi.start(np.zeros((B, N_JOINTS)), np.zeros((B, N_JOINTS)))
+    alarm_c = {
+        name: Outcome(np.zeros(B), np.full(B, len(ch)), np.ones(B), np.zeros(B),
+                      np.full(B, name == "controller"), np.zeros((B, len(ch))))
+        for name, ch in fdi.channels.items()
+    }  # fmt: skip
+    _, _, _, after = fdi._isolation(k, state, alarm_c, np.array([True, False]))
+    assert after.counters["exclusion"].tolist() == [1, 0]
