@@ -209,7 +209,11 @@ def test_jacobian_max_error_on_a_grid(default_model):
     """Measured figure: the worst FD mismatch over 2000 random points (in and beyond the box)."""
     q = uniform_points(2000, seed=104, margin=MARGIN)
     _, jac = default_model.mean_and_jacobian(q)
-    fd = central_difference(default_model.mean, q)
+    # h = 1e-4, not the default 1e-5: the mean of 512 points with large weights carries a
+    # few 1e-12 of rounding, which h = 1e-5 turns into FD errors of 3e-7 (1e-6: 3e-6); at
+    # 1e-4 the largest FD error is 4.6e-8, truncation and rounding balanced (measured on
+    # the default fit, theta 0.23, 0.23)
+    fd = central_difference(default_model.mean, q, h=1e-4)
     rel = np.max(np.abs(jac - fd)) / np.max(np.abs(jac))
     print(f"\nmax |J - J_fd| / max |J| over 2000 points: {rel:.2e}")
     assert_matches_fd(jac, fd)
