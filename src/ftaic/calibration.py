@@ -367,9 +367,10 @@ def _spe_max(residual: np.ndarray, n: int) -> np.ndarray:
 def _trial_runs(campaign, variant, base, indices, fdi_mode, reference, progress, done):  # noqa: ANN001
     """The variant's calibration trials ``indices`` one at a time (a generator of results);
     the sequential test's and the disturbance rule's without their disturbances
-    (docs/fdi.md#the-sequential-test, docs/fdi.md#disturbances)."""
+    (docs/fdi.md#the-sequential-test, docs/fdi.md#disturbances); static_spe's ψ_s are
+    calibrated on the trials as drawn, blocks included (the rule does not gate that test)."""
     f = base.scenario.fdi
-    undisturbed = f.detector == "sequential" or f.disturbance.enabled
+    undisturbed = f.method == "chebyshev" and (f.detector == "sequential" or f.disturbance.enabled)
     for count, j in enumerate(indices, 1):
         trial = calibration_trial(campaign, j)
         if undisturbed:

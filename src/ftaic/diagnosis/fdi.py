@@ -125,10 +125,9 @@ class FDIStep:
     #: the test that decided each isolation (its code in TESTS; NONE where none); None: the
     #: controller's test (a detector of one statistic)
     test: Array | None = None
-    #: the disturbance rule's residuals (B, C) ("monitor") and each trial's label (B,)
-    #: (docs/fdi.md#disturbances); None when the rule does not run
+    #: the disturbance rule's residuals (B, C) ("monitor", docs/fdi.md#disturbances); None
+    #: when the rule does not run (its label is in the state's counters)
     disturbance_residual: Array | None = None
-    label: Array | None = None
 
 
 class FDISystem:
@@ -288,19 +287,18 @@ class FDISystem:
         alarm = np.zeros(B, dtype=bool)
         for o in outcomes.values():
             alarm |= o.alarm
-        may_isolate, label = np.ones(B, dtype=bool), None
+        may_isolate = np.ones(B, dtype=bool)
         if rule.model.enabled:
             dist, log, counters, may_isolate = rule.step(
                 k, new_state.disturbance, new_state.disturbance_log, new_state.counters, y,
                 u_applied, alarm,
             )  # fmt: skip
-            label = counters["label"].copy()
             new_state = replace(new_state, disturbance=dist, disturbance_log=log,
                                 counters=counters)  # fmt: skip
         if mode == "test":
-            return new_state, FDIStep(outcomes, alarm, none, none.copy(), residuals, label=label)
+            return new_state, FDIStep(outcomes, alarm, none, none.copy(), residuals)
         sensor, channel, test, new_state = self._isolation(k, new_state, outcomes, may_isolate)
-        return new_state, FDIStep(outcomes, alarm, sensor, channel, residuals, test, label=label)
+        return new_state, FDIStep(outcomes, alarm, sensor, channel, residuals, test)
 
     def _dropout_step(self, k: int, state: FDIState, reading: Reading) -> FDIState:
         """The shared dropout rule on each trial's reading (on copies of the state's)."""

@@ -24,6 +24,7 @@ from ftaic.diagnosis.disturbance import SENSOR_FAULT, disturbance_step, residual
 from ftaic.diagnosis.dropout import dropout_step
 from ftaic.diagnosis.sequential import reset_cusums, sequential_test_step
 from ftaic.diagnosis.streaming import stream_tests_step
+from ftaic.fast.camera import fill
 from ftaic.fast.layouts import CHEBYSHEV, FDI_MONITOR, FDI_ON, STATIC_SPE
 from ftaic.fast.residual_tests import BIG, evaluate_test_into, static_spe_into
 from ftaic.fast.robot import forward_dynamics_into
@@ -136,12 +137,6 @@ def all_finite(x):
     return True
 
 
-@hot
-def fill_nan(x):
-    for i in range(x.shape[0]):
-        x[i] = np.nan
-
-
 @inlined
 def disturbance_inputs(obs, st, y, u_prev, n, camera_due, J):
     """What the disturbance rule's residuals need at this step: q̈ at the observer and at
@@ -154,11 +149,11 @@ def disturbance_inputs(obs, st, y, u_prev, n, camera_due, J):
         forward_dynamics_into(obs.robot, obs.chain, st.previous[:n], st.previous[n:], u_prev,
                               st.accel[1])  # fmt: skip
     else:
-        fill_nan(st.accel[1])
+        fill(st.accel[1], np.nan)
     if camera_due and all_finite(y[:n]):
         observe_into(obs, y[:n], False, st.camera, J)
     else:
-        fill_nan(st.camera)
+        fill(st.camera, np.nan)
 
 
 @inlined
