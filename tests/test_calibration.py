@@ -53,11 +53,13 @@ OTHER_VALUES: dict[str, Any] = {
 
 
 def base_scenario(**changes: Any) -> Scenario:
-    """0.2 s of the planar arm, exact camera, the detector on with few calibration runs."""
+    """0.2 s of the planar arm, exact camera, the paper's per-step test (not ``[fdi]``'s
+    default, docs/fdi.md#defaults) on with few calibration runs."""
     s = scenario_from_dict(
         {
             "sensors": {"camera": {"model": "exact"}},
-            "fdi": {"enabled": True, "calibration_runs": 10, "threshold_runs": 10},
+            "fdi": {"enabled": True, "calibration_runs": 10, "threshold_runs": 10,
+                    "detector": "per_step", "disturbance": {"enabled": False}},
             "targets": [{"t": 0.0, "q": [-0.2, 0.5]}],
             "simulation": {"duration": 0.2},
         }

@@ -738,9 +738,11 @@ def test_apply_recovery_several_trials_at_once():
 
 
 def tiny_scenario(**changes) -> Scenario:
+    """0.2 s with the paper's per-step test (not ``[fdi]``'s default, docs/fdi.md#defaults)."""
     data = {
         "sensors": {"camera": {"model": "exact"}},
-        "fdi": {"enabled": True, "calibration_runs": 10, "threshold_runs": 10},
+        "fdi": {"enabled": True, "calibration_runs": 10, "threshold_runs": 10,
+                "detector": "per_step", "disturbance": {"enabled": False}},
         "targets": [{"t": 0.0, "q": [-0.2, 0.5]}],
         "simulation": {"duration": 0.2},
     }

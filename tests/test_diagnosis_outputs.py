@@ -42,7 +42,7 @@ SCENARIO = {
         {"sensor": "encoder", "kind": "freeze", "channels": [0], "t_start": 0.7},
         {"sensor": "encoder", "kind": "dropout", "channels": [1], "t_start": 0.75, "t_end": 0.8},
     ],
-    "fdi": {"enabled": True, "alpha": 0.1},
+    "fdi": {"enabled": True, "alpha": 0.1, "detector": "per_step", "disturbance": {"enabled": False}},  # the paper's test
 }
 
 

@@ -27,17 +27,20 @@ from ftaic.diagnosis.disturbance import (
     OPEN,
     PENDING,
     SENSOR_FAULT,
+    STILL_SIGMAS,
     DisturbanceLog,
     DisturbanceModel,
+    accumulate_velocity_readings,
     disturbance_decision,
     encoder_observer_residual,
     encoder_velocity_residual,
+    held_still,
     new_disturbance_log,
     observer_gains,
 )
 from ftaic.diagnosis.evaluation import fdi_summary
 from ftaic.errors import ConfigError
-from ftaic.scenario import load_scenario
+from ftaic.scenario import load_scenario, scenario_from_dict
 from ftaic.sim.build import build_run
 from ftaic.sim.dispatch import run
 
@@ -94,14 +97,18 @@ def decision_model(lookback=2, decision=5, quiet=3) -> DisturbanceModel:
                             2.0)  # fmt: skip
 
 
-def labels_of(model, script):
-    """Feed (alarm, E, Vel, Kc, Kv) crossings step by step; the labels and the log."""
+def labels_of(model, script, readings=None):
+    """Feed (alarm, E, Vel, Kc, Kv) crossings and the velocity readings (K, 2) (default
+    missing) step by step, as :func:`disturbance_step` does; the labels and the log."""
     counters, log = new_counters(1), new_disturbance_log(1)
     one = DisturbanceLog(log.start[0], log.end[0])
+    still = np.zeros((2, 2))
+    readings = np.full((len(script), 2), np.nan) if readings is None else readings
     out = []
     for k, (alarm, *flags) in enumerate(script):
         groups = np.array([2.0 if f else 0.0 for f in flags])
-        out.append(disturbance_decision(model, groups, counters[0], one, alarm, k))
+        accumulate_velocity_readings(still, readings[k], counters[0]["label"] == PENDING)
+        out.append(disturbance_decision(model, groups, counters[0], one, alarm, still, k))
     kept = int(counters["disturbances"][0])
     return out, list(zip(log.start[0, :kept], log.end[0, :kept], strict=True))
 
@@ -127,6 +134,45 @@ def test_an_alarm_without_both_dynamics_residuals_is_a_sensor_fault_after_the_wi
     assert labels == [PENDING] * 5 + [SENSOR_FAULT] * 2 and log == []
 
 
+SIGMA = 1 / np.sqrt(2)  # the velocity readings' σ of decision_model (σ_Vel = 1)
+STILL = np.random.default_rng(5).normal(0.0, SIGMA, (102, 2))  # a held arm's readings
+
+
+def test_vel_alone_with_the_arm_held_still_is_a_disturbance_after_the_window():
+    """A block of an arm at rest: E never sees it, the velocity sensors read noise about 0."""
+    script = [(0, 0, 0, 0, 0)] + [(1, 0, 1, 0, 0)] * 101
+    labels, log = labels_of(decision_model(decision=100), script, STILL)
+    assert labels == [NOTHING] + [PENDING] * 100 + [DISTURBANCE] and log == [(101, OPEN)]
+
+
+@pytest.mark.parametrize("fault", ["bias", "noise", "freeze", "drift", "missing"])
+def test_vel_alone_with_a_faulty_velocity_sensor_is_a_sensor_fault(fault):
+    """What a velocity-sensor fault on a resting arm does to its readings fails the test."""
+    y = STILL.copy()
+    k = np.arange(102)
+    y[:, 1] = {"bias": y[:, 1] + 1.0 * SIGMA, "noise": 2.0 * y[:, 1], "freeze": y[0, 1],
+               "drift": y[:, 1] + 0.02 * SIGMA * k, "missing": np.where(k == 50, np.nan, y[:, 1])
+               }[fault]  # fmt: skip
+    script = [(0, 0, 0, 0, 0)] + [(1, 0, 1, 0, 0)] * 101
+    labels, _ = labels_of(decision_model(decision=100), script, y)
+    assert labels[-1] == SENSOR_FAULT and labels[-2] == PENDING
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(2, 300), st.floats(-3, 3), st.floats(0.2, 3), st.integers(0, 2**32 - 1))
+def test_held_still_is_its_definition(steps, shift, scale, seed):
+    """|ȳ| ≤ c σ/√N and |s²/σ² − 1| ≤ c √(2/N) on every joint, σ = σ_Vel/√2."""
+    model = decision_model()
+    y = np.random.default_rng(seed).normal(shift * SIGMA / np.sqrt(steps), scale * SIGMA,
+                                           (steps, 2))  # fmt: skip
+    sums = np.array([y.sum(0), (y * y).sum(0)])
+    mean, var = y.mean(0), (y * y).mean(0) - y.mean(0) ** 2
+    c = STILL_SIGMAS
+    expected = bool(np.all((np.abs(mean) <= c * SIGMA / np.sqrt(steps))
+                           & (np.abs(var / SIGMA**2 - 1) <= c * np.sqrt(2 / steps))))  # fmt: skip
+    assert held_still(model, sums, steps) == expected
+
+
 def test_an_alarm_no_residual_of_the_rule_confirms_isolates_nothing():
     script = [(1, 0, 0, 0, 0)] * 8 + [(0, 0, 0, 0, 0)]
     labels, log = labels_of(decision_model(decision=5), script)
@@ -145,14 +191,25 @@ def test_crossings_older_than_the_lookback_do_not_count():
 
 
 def short_scenario(faults=None, disturbances=None):
-    s = load_scenario(SCENARIOS / "paper_healthy.toml")
+    """paper_healthy, 2 s, with ``[fdi]``'s defaults (the paper's scenarios pin the
+    per-step test; the default is the sequential test with the rule, docs/fdi.md#defaults)."""
+    data = load_scenario(SCENARIOS / "paper_healthy.toml").model_dump()
+    data["fdi"] = {"enabled": True}
+    s = scenario_from_dict(data)
+    assert s.fdi.detector == "sequential" and s.fdi.disturbance.enabled
     return s.updated({
         "simulation": {"duration": 2.0},
         "targets": [{"t": 0.0, "q": [-0.2, 0.5]}],
-        "fdi": {"enabled": True, "detector": "sequential", "disturbance": {"enabled": True}},
         "faults": faults or [],
         "disturbances": disturbances or [],
     })  # fmt: skip
+
+
+@pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.toml")), ids=lambda p: p.stem)
+def test_the_shipped_scenarios_pin_the_papers_test(path):
+    """``make demo`` and ``ftaic reproduce`` report the paper's per-step test."""
+    f = load_scenario(path).fdi
+    assert f.detector == "per_step" and not f.disturbance.enabled
 
 
 BLOCK = [{"kind": "block", "t_start": 0.3, "duration": 0.2}]  # the arm moves at 0.3 s

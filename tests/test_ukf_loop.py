@@ -50,7 +50,7 @@ BASE: dict[str, Any] = {
     "sensors": {"camera": {"model": "exact"}},
     "controller": {"precision": {"camera": 0.2}},
     "targets": [{"t": 0.0, "q": [-0.2, 0.5]}, {"t": 0.6, "q": [-0.6, 0.2]}],
-    "fdi": {"enabled": True, "alpha": 0.1},
+    "fdi": {"enabled": True, "alpha": 0.1, "detector": "per_step", "disturbance": {"enabled": False}},
 }
 
 CAMERA_BIAS = [{"sensor": "camera", "kind": "bias", "value": 0.04, "t_start": 0.7}]

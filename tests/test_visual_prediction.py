@@ -30,7 +30,7 @@ def scenario(prediction: str | None):
     data: dict = {
         "sensors": {"camera": {"model": "exact"}},
         "controller": {"precision": {"camera": 0.2}},
-        "fdi": {"enabled": True},
+        "fdi": {"enabled": True, "detector": "per_step", "disturbance": {"enabled": False}},  # the paper's test
         "targets": [{"t": 0.0, "q": [-0.2, 0.5]}],
         "simulation": {"duration": 0.3},
     }

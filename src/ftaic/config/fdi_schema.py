@@ -70,10 +70,10 @@ class DisturbanceRule(Section):
     """Disturbances told from sensor faults (docs/fdi.md#disturbances)."""
 
     enabled: bool = Field(
-        default=False,
-        description="classify each alarm as a disturbance (an external torque: reported, "
-        "nothing isolated) or a sensor fault (isolated); calibrated on healthy runs without "
-        "disturbances",
+        default=True,
+        description="classify each alarm of the Chebyshev tests as a disturbance (an external "
+        "torque: reported, nothing isolated) or a sensor fault (isolated); calibrated on "
+        "healthy runs without disturbances; static_spe and the UKF's NIS test ignore it",
     )
     observer_bandwidth: PositiveFloat = Field(
         default=10.0, description="ω (rad/s) of the encoder-only observer E"
@@ -140,10 +140,10 @@ class FDI(Section):
         "ψ_s on ε_sᵀ ε_s per sensor)",
     )
     detector: DetectorName = Field(
-        default="per_step",
-        description="per_step: the paper's test on each step's d²; sequential: CUSUMs on "
-        "each channel's whitened residual, thresholded for a per-run false-alarm rate "
-        "≤ 1/(threshold_runs + 1) (docs/fdi.md#the-sequential-test)",
+        default="sequential",
+        description="sequential (the default, docs/fdi.md#defaults): CUSUMs on each channel's "
+        "whitened residual, thresholded for a per-run false-alarm rate ≤ 1/(threshold_runs + 1) "
+        "(docs/fdi.md#the-sequential-test); per_step: the paper's test on each step's d²",
     )
     sequential: SequentialTest = Field(
         default_factory=SequentialTest, description="the sequential test's CUSUMs"

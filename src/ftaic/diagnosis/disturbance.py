@@ -21,7 +21,8 @@ Each channel is whitened with its static healthy moments, runs the detector's CU
 the largest statistic/scale of its channels exceeds it. The decision
 (:func:`disturbance_decision`) labels the run nothing → pending (the detector alarms) →
 ``disturbance`` (E and Vel both crossed within ``lookback`` steps before the alarm) or
-``sensor fault`` (a consistency crossed, or ``decision_steps`` passed); a disturbance ends
+``sensor fault`` (a consistency crossed, or ``decision_steps`` passed, unless Vel alone
+crossed and the velocity sensors say the arm is held still: a disturbance); a disturbance ends
 after ``quiet_steps`` steps without the alarm, E or Vel, and turns into a sensor fault if a
 consistency crosses. Only a sensor fault isolates.
 
@@ -47,6 +48,7 @@ LABELS = ("nothing", "pending", "disturbance", "sensor_fault")
 OPEN = -1  # log.end of a disturbance still reported
 MAX_DISTURBANCES = 64  # disturbances kept per run (all are counted)
 QUIET_STEPS = 500  # Q with static moments
+STILL_SIGMAS = 4.0  # c of held_still: a healthy still arm fails it with probability ~1e-4
 
 
 class DisturbanceModel(NamedTuple):
@@ -75,7 +77,8 @@ class DisturbanceState(NamedTuple):
     last readings [y_q, y_q̇] (2n,), the last W + 1 readings of each (W + 1, n) by step
     modulo W + 1, the step's q̈ at the observer and at the last readings (2, n) and g_v(y_q)
     (m,), residuals and z-scores (C,), CUSUMs (2L + 1, C), their running maxima (L + 1, C),
-    the groups' statistics and their running maxima (4,)."""
+    the groups' statistics and their running maxima (4,), and Σ y_q̇, Σ y_q̇² since the
+    alarm (2, n)."""
 
     observer: np.ndarray
     previous: np.ndarray
@@ -89,6 +92,7 @@ class DisturbanceState(NamedTuple):
     maxima: np.ndarray
     groups: np.ndarray
     group_max: np.ndarray
+    still: np.ndarray
 
 
 class DisturbanceLog(NamedTuple):
@@ -119,7 +123,7 @@ def new_disturbance_state(q0: np.ndarray, dq0: np.ndarray, m: int, window: int,
         np.full((B, window + 1, n), np.nan), np.full((B, window + 1, n), np.nan),
         np.zeros((B, 2, n)), np.full((B, m), np.nan), np.full((B, C), np.nan),
         np.zeros((B, C)), np.zeros((B, 2 * drifts + 1, C)), np.zeros((B, drifts + 1, C)),
-        np.zeros((B, 4)), np.zeros((B, 4)),
+        np.zeros((B, 4)), np.zeros((B, 4)), np.zeros((B, 2, n)),
     )  # fmt: skip
 
 
@@ -273,27 +277,66 @@ def end_disturbance(log, counters, k):
 
 
 @hot
-def pending_decision(model, counters, consistency, alarm, k):
+def accumulate_velocity_readings(still, y_dq, pending):
+    """Σ y_q̇ and Σ y_q̇² per joint over the steps of a pending alarm (restarted outside
+    one; a missing reading makes them NaN)."""
+    for j in range(y_dq.shape[0]):
+        if not pending:
+            still[0, j], still[1, j] = 0.0, 0.0
+        still[0, j] += y_dq[j]
+        still[1, j] += y_dq[j] * y_dq[j]
+
+
+@hot
+def held_still(model, still, steps):
+    """Whether the velocity sensors say the arm is held still over the alarm's N = ``steps``
+    steps: on every joint the readings are zero-mean noise of the sensor's σ,
+    |ȳ| ≤ c σ/√N and |s²/σ² − 1| ≤ c √(2/N) (ȳ = Σy/N, s² = Σy²/N − ȳ², c =
+    STILL_SIGMAS), with σ = σ_Vel/√2 from the healthy deviation of Vel, the difference of
+    two readings. A block (q̇ = 0) passes; a biased, drifting, noisier or frozen sensor
+    fails (a missing reading fails)."""
+    n = still.shape[1]
+    N = float(steps)
+    for j in range(n):
+        sigma = model.sd[n + j] / np.sqrt(2.0)
+        if not sigma > 0.0:
+            return False
+        mean = still[0, j] / N
+        ratio = (still[1, j] / N - mean * mean) / (sigma * sigma)
+        if not (abs(mean) <= STILL_SIGMAS * sigma / np.sqrt(N)
+                and abs(ratio - 1.0) <= STILL_SIGMAS * np.sqrt(2.0 / N)):  # fmt: skip
+            return False
+    return True
+
+
+@hot
+def pending_decision(model, counters, consistency, alarm, still, k):
     """From pending: a sensor fault if a consistency crossed; a disturbance if E and Vel
-    have both crossed since H steps before the alarm; a sensor fault once T steps passed
-    with one of them crossed. An alarm no residual of the rule confirms isolates nothing:
-    it stays pending while it lasts, and its end is nothing."""
+    have both crossed since H steps before the alarm; once T steps passed with one of them
+    crossed, a sensor fault, unless it is Vel alone and the velocity sensors say the arm is
+    held still (:func:`held_still` on ``still``, their sums since the alarm): a block of
+    an arm at rest, which E does not see. An alarm no residual of the rule confirms
+    isolates nothing: it stays pending while it lasts, and its end is nothing."""
     if consistency:
         return SENSOR_FAULT
     since = counters.alarm_step - model.lookback
     e, v = counters.last_e >= since, counters.last_v >= since
     if e and v:
         return DISTURBANCE
-    if (e or v) and k - counters.alarm_step >= model.decision_steps:
+    steps = k - counters.alarm_step
+    if (e or v) and steps >= model.decision_steps:
+        if v and held_still(model, still, steps + 1):
+            return DISTURBANCE
         return SENSOR_FAULT
     return PENDING if alarm else NOTHING
 
 
 @hot
-def disturbance_decision(model, groups, counters, log, alarm, k):
+def disturbance_decision(model, groups, counters, log, alarm, still, k):
     """The run's label after step k from the groups' statistics ``groups`` against their
     levels (``counters`` keeps the label, the alarm's step, E's and Vel's last crossings
-    and the quiet count); returns it."""
+    and the quiet count; ``still`` the velocity readings' sums since the alarm); returns
+    it."""
     lv = model.levels
     flag_e, flag_v = groups[E] > lv[E], groups[VEL] > lv[VEL]
     consistency = groups[KC] > lv[KC] or groups[KV] > lv[KV]
@@ -305,7 +348,7 @@ def disturbance_decision(model, groups, counters, log, alarm, k):
     if label == NOTHING and alarm:
         label, counters.alarm_step = PENDING, k
     if label == PENDING:
-        label = pending_decision(model, counters, consistency, alarm, k)
+        label = pending_decision(model, counters, consistency, alarm, still, k)
         if label == DISTURBANCE:
             report_disturbance(log, counters, k)
             counters.quiet = 0
@@ -350,7 +393,8 @@ def disturbance_step(model, st, counters, log, y, alarm, n, dt, k):
     if counters.label == DISTURBANCE:
         restart_dynamics_cusums(st.g, n)
     group_statistics(model, st, n, st.camera.shape[0])
-    label = disturbance_decision(model, st.groups, counters, log, alarm, k)
+    accumulate_velocity_readings(st.still, y[n : 2 * n], counters.label == PENDING)
+    label = disturbance_decision(model, st.groups, counters, log, alarm, st.still, k)
     if label == DISTURBANCE:
         rest_detector(counters, k)
     return label

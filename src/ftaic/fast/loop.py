@@ -240,7 +240,8 @@ def trial_state(batch, b):
                       d.cusum_max[b],
                       DisturbanceState(z.observer[b], z.previous[b], z.ring_q[b], z.ring_dq[b],
                                        z.accel[b], z.camera[b], z.residual[b], z.z[b], z.g[b],
-                                       z.maxima[b], z.groups[b], z.group_max[b])),
+                                       z.maxima[b], z.groups[b], z.group_max[b],
+                                       z.still[b])),
     )  # fmt: skip
 
 
