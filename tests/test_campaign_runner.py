@@ -339,7 +339,8 @@ def test_the_lost_worker_stops_in_one_line_and_resumes_to_the_same_table(
     dask_processes.kill_workers()
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 2, err
-    assert err.count("\n") == 1 and "lost its workers" in err and "--resume" in err
+    said = [line for line in err.splitlines() if not line.startswith("ftaic: campaign tiny: ")]
+    assert len(said) == 1 and "lost its workers" in said[0] and "--resume" in said[0]  # progress aside
     dask_processes.add_worker()
     again = subprocess.run([*cmd, "--resume"], capture_output=True, text=True, env=env,
                            timeout=300)  # fmt: skip
@@ -418,3 +419,48 @@ def test_the_dask_worker_timeout_is_read_once_and_checked(monkeypatch):
         monkeypatch.setenv("FTAIC_DASK_WORKER_TIMEOUT", bad)
         with pytest.raises(ConfigError, match="FTAIC_DASK_WORKER_TIMEOUT: got"):
             worker_timeout()
+
+
+# -- progress (issue #14 item 5) -----------------------------------------------------------
+
+
+def test_the_calibration_progress_counts_every_healthy_run(tmp_path):
+    """One total, the runs of every calibration; from 0 to it, never backwards."""
+    from ftaic.calibration import needs_calibration, variant_run_count
+
+    c = load_campaign(TINY).with_trials(2)
+    seen: list[tuple[str, int, int]] = []
+    run_campaign(c, tmp_path / "p", workers=2, progress=lambda *a: seen.append(a))
+    done = [d for phase, d, _ in seen if phase == "calibration"]
+    totals = {t for phase, _, t in seen if phase == "calibration"}
+    expected = sum(variant_run_count(c.variant_scenario(v.name).fdi)
+                   for v in c.variants if needs_calibration(c, v))  # fmt: skip
+    assert totals == {expected} and expected == 20  # 10 runs each (tiny_campaign.toml)
+    assert done[0] == 0 and done[-1] == expected and done == sorted(done)
+
+
+def test_a_forked_worker_reports_its_runs_through_the_queue():
+    import multiprocessing as mp
+
+    from ftaic.campaign import progress
+
+    progress.open_run_reports()
+    try:
+        def work() -> None:
+            report = progress.run_reporter("v")
+            assert report is not None
+            for k in range(1, 6):
+                report(k, 5)
+
+        p = mp.get_context("fork").Process(target=work)
+        p.start()
+        p.join(10)
+        assert p.exitcode == 0
+        runs: dict[str, int] = {}
+        deadline = time.monotonic() + 5
+        while runs.get("v") != 5 and time.monotonic() < deadline:
+            progress.drain_run_reports(runs)
+        assert runs == {"v": 5}
+    finally:
+        progress.close_run_reports()
+    assert progress.run_reporter("v") is None  # no queue: a Dask worker reports nothing

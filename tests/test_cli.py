@@ -385,3 +385,45 @@ def test_a_file_size_limit_leaves_no_file_cut_short(tmp_path):
     assert res.stderr.count("\n") == 1 and "cannot write into" in res.stderr
     assert not (out / "trajectory.csv").exists() and not (out / "summary.json").exists()
     assert not [p for p in out.iterdir() if ".tmp" in p.name]
+
+
+# -- progress off a terminal (issue #14 item 5) --------------------------------------------
+
+
+def test_progress_lines_say_each_tenth_of_a_long_task_only():
+    import io
+
+    from ftaic.commands.common import ProgressLines
+
+    now = [0.0]
+    out = io.StringIO()
+    lines = ProgressLines("campaign tiny", after=2.0, clock=lambda: now[0], out=out)
+    quick = lines.add_task("trials", total=10)
+    for k in range(11):
+        lines.update(quick, completed=k)  # done within a second: nothing said
+    slow = lines.add_task("calibration", total=200)
+    for k in range(0, 201, 5):
+        now[0] += 0.1
+        lines.update(slow, completed=k)
+    said = out.getvalue().splitlines()
+    assert said[0] == "ftaic: campaign tiny: calibration 95/200 (40 %), 2 s"  # first after 2 s
+    assert said[-1] == "ftaic: campaign tiny: calibration 200/200 (100 %), 4 s"
+    assert len(said) == 7  # 40 %, 50 %, ..., 100 %
+
+
+def test_a_terminals_bars_are_labelled_with_the_command_and_the_task():
+    import io
+
+    from rich.console import Console
+    from rich.progress import Progress, TextColumn
+
+    from ftaic.commands.common import LabelledBars
+
+    console = Console(file=io.StringIO(), force_terminal=True, width=80)
+    bars = LabelledBars("campaign [tiny]", Progress(TextColumn("{task.description}",
+                                                             markup=False), console=console))  # fmt: skip
+    with bars:
+        task = bars.add_task("calibration", total=4)
+        bars.update(task, completed=2, description="calibration (healthy runs)")
+        assert bars.progress.tasks[task].description == "campaign [tiny]: calibration (healthy runs)"
+    assert "campaign [tiny]: calibration (healthy runs)" in console.file.getvalue()

@@ -382,6 +382,15 @@ def _trial_runs(campaign, variant, base, indices, fdi_mode, reference, progress,
             progress(done + count, None)
 
 
+def variant_run_count(f) -> int:  # noqa: ANN001 - an [fdi] section
+    """The healthy runs :func:`calibrate_variant` makes: the moments' runs, again for the
+    sequential test's and the rule's scales, and the threshold runs of a run-level level."""
+    chebyshev = f.method == "chebyshev"
+    scaled = chebyshev and (f.detector == "sequential" or f.disturbance.enabled)
+    run_level = chebyshev and (f.run_level == "max" or scaled)
+    return f.calibration_runs * (2 if scaled else 1) + (f.threshold_runs if run_level else 0)
+
+
 def calibrate_variant(
     campaign: Campaign,
     variant: Variant,
@@ -397,7 +406,7 @@ def calibrate_variant(
     rule = chebyshev and f.disturbance.enabled
     run_level = chebyshev and (f.run_level == "max" or sequential or rule)
     extra_runs = f.threshold_runs if run_level else 0
-    total = runs * (2 if sequential or rule else 1) + extra_runs
+    total = variant_run_count(f)
     report = (lambda done, _: progress(done, total)) if progress else None
     spe, acc, sums = np.zeros(3), dict[str, MomentAccumulator](), []
     for r in _trial_runs(campaign, variant, base, range(runs), "monitor", reference, report, 0):

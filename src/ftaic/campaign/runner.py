@@ -18,7 +18,7 @@ import pickle
 import sys
 import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import Future, as_completed
+from concurrent.futures import FIRST_COMPLETED, Future, wait
 from pathlib import Path
 from typing import Any
 
@@ -30,10 +30,17 @@ from ftaic.calibration import (
     calibrate_variant,
     needs_calibration,
     to_jsonable,
+    variant_run_count,
     variant_setup,
 )
 from ftaic.calibration import variant_calibration_key as calibration_key
 from ftaic.campaign import columns
+from ftaic.campaign.progress import (
+    close_run_reports,
+    drain_run_reports,
+    open_run_reports,
+    run_reporter,
+)
 from ftaic.campaign.spec import Campaign
 from ftaic.errors import ConfigError
 from ftaic.files import write_atomically, write_text_atomically
@@ -82,7 +89,7 @@ def _calibrate_job(campaign: Campaign, name: str) -> VariantCalibration:
     source = campaign.calibration_source
     variant = source.variant(name)
     base = variant_setup(source, variant, None)
-    return calibrate_variant(source, variant, base)
+    return calibrate_variant(source, variant, base, progress=run_reporter(name))
 
 
 def _setups(campaign: Campaign, calibrations: dict[str, VariantCalibration | None]) -> dict:
@@ -116,13 +123,21 @@ class _Local:
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
+        open_run_reports()  # before the pool forks: its workers inherit the queue
         self.pool = fork_pool(workers, parent_stops_workers=True)  # close(cancel=True)
 
     def submit(self, fn, *args) -> Future:  # noqa: ANN001
         return self.pool.submit(fn, *args)
 
-    def as_completed(self, futures: list) -> Iterator:
-        return as_completed(futures)
+    def as_completed(self, futures: list, while_waiting: Callable[[], Any] | None = None
+                     ) -> Iterator:  # fmt: skip
+        """The futures as they finish; ``while_waiting`` is called every 0.25 s meanwhile."""
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+            if while_waiting is not None:
+                while_waiting()
+            yield from done
 
     def share(self, value: Any) -> Any:
         return value
@@ -133,6 +148,7 @@ class _Local:
         if cancel:  # the running chunks are lost anyway: do not wait for them
             for p in procs:
                 p.terminate()
+        close_run_reports()
 
 
 #: errors of a task that mean its worker was lost, not that the task failed
@@ -201,8 +217,10 @@ class _Dask:
     def submit(self, fn, *args):  # noqa: ANN001
         return self.client.submit(fn, *args, pure=False)
 
-    def as_completed(self, futures: list) -> Iterator:
-        """The futures as they finish; a cluster left without workers for
+    def as_completed(self, futures: list, while_waiting: Callable[[], Any] | None = None
+                     ) -> Iterator:  # fmt: skip
+        """The futures as they finish (``while_waiting`` is called about every second); a
+        cluster left without workers for
         ``FTAIC_DASK_WORKER_TIMEOUT`` s (a worker lost), or a task lost with its worker, is a
         one-line ConfigError: the finished trials are kept, ``--resume`` continues."""
         from dask.distributed import wait
@@ -218,6 +236,8 @@ class _Dask:
                 if type(exc).__name__ not in LOST:
                     raise
                 raise self._lost(type(exc).__name__) from None
+            if while_waiting is not None:
+                while_waiting()
             for fut in done:
                 if fut.status == "cancelled":  # forgotten with its worker
                     raise self._lost("a task was cancelled")
@@ -420,9 +440,12 @@ def _load_calibration(path: Path, key: str) -> VariantCalibration | None:
 def _calibrations(
     campaign: Campaign, out: Path, executor: _Local | _Dask, progress: Progress | None
 ) -> dict[str, VariantCalibration | None]:
-    """One calibration per calibration key, cached in ``out/calibration``."""
+    """One calibration per calibration key, cached in ``out/calibration``; ``progress``
+    counts their healthy runs (docs/campaigns.md#progress)."""
     keys = {v.name: calibration_key(campaign, v) for v in campaign.variants}
     wanted = {keys[v.name]: v.name for v in campaign.variants if needs_calibration(campaign, v)}
+    source = campaign.calibration_source
+    runs = {name: variant_run_count(source.variant_scenario(name).fdi) for name in wanted.values()}
     found: dict[str, VariantCalibration] = {}
     jobs = {}
     for key, name in wanted.items():
@@ -435,16 +458,23 @@ def _calibrations(
                 print(f"ftaic: {path} is not this variant's calibration: recomputed",
                       file=sys.stderr)  # fmt: skip
             jobs[executor.submit(_calibrate_job, campaign, name)] = key
-    done = len(found)
-    if progress and wanted:
-        progress("calibration", done, len(wanted))
-    for fut in executor.as_completed(list(jobs)):
+    done = {wanted[key]: runs[wanted[key]] for key in found}
+
+    def report() -> None:
+        if progress and wanted:
+            progress("calibration", sum(done.values()), sum(runs.values()))
+
+    def drain() -> None:
+        if drain_run_reports(done):
+            report()
+
+    report()
+    for fut in executor.as_completed(list(jobs), while_waiting=drain):
         key = jobs[fut]
         found[key] = fut.result()
         _save_calibration(out / "calibration" / f"{key}.pkl", key, found[key])
-        done += 1
-        if progress:
-            progress("calibration", done, len(wanted))
+        done[wanted[key]] = runs[wanted[key]]
+        report()
     record = {v.name: {"key": keys[v.name]} for v in campaign.variants}
     for v in campaign.variants:
         vc = found.get(keys[v.name])

@@ -57,7 +57,7 @@ def calibrate(
         task = bar.add_task("calibrate", total=total)
         cal, meta = run_calibration(
             s,
-            progress=lambda done, _t: bar.update(task, completed=done),
+            progress=lambda done, t: bar.update(task, completed=done, total=t),
             workers=workers,
             reference=reference,
         )

@@ -3,8 +3,10 @@ and messages as one line naming the file."""
 
 from __future__ import annotations
 
+import sys
+import time
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 import typer
 
@@ -12,21 +14,85 @@ from ftaic.errors import FtaicError
 
 
 def progress_bar(label: str):
-    """A progress bar on stderr, only on a terminal (pipes and log files stay clean)."""
+    """Progress on stderr: on a terminal a bar per task, labelled ``label: task``; off one
+    (a pipe, a log file) a line per tenth of a task that has run for 2 s or more, so that a
+    long phase says what it does and a short command stays silent."""
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     console = Console(stderr=True)
-    progress = Progress(
-        TextColumn(label),
+    if not console.is_terminal:
+        return ProgressLines(label)
+    return LabelledBars(label, Progress(
+        TextColumn("{task.description}", markup=False),
         BarColumn(),
         TextColumn("{task.percentage:>3.0f}%"),
         TimeRemainingColumn(),
         console=console,
         transient=True,
-        disable=not console.is_terminal,
-    )
-    return progress
+    ))  # fmt: skip
+
+
+class LabelledBars:
+    """rich's bars, each task's description prefixed with the command's label."""
+
+    disable = False
+
+    def __init__(self, label: str, progress: Any) -> None:  # noqa: ANN401 - a rich Progress
+        self.label, self.progress = label, progress
+
+    def __enter__(self) -> LabelledBars:
+        self.progress.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.progress.__exit__(*exc)
+
+    def add_task(self, description: str, total: float | None = None) -> int:
+        return self.progress.add_task(f"{self.label}: {description}", total=total)
+
+    def update(self, task: int, completed: float | None = None, total: float | None = None,
+               description: str | None = None) -> None:  # fmt: skip
+        shown = None if description is None else f"{self.label}: {description}"
+        self.progress.update(task, completed=completed, total=total, description=shown)
+
+
+class ProgressLines:
+    """The bars as log lines, ``ftaic: LABEL: TASK DONE/TOTAL (P %), T s``: a task's line
+    comes at each tenth it reaches once it has run for ``after`` s, and at its end."""
+
+    disable = True  # no bar (callers may print their own stage lines)
+
+    def __init__(self, label: str, after: float = 2.0, clock=time.monotonic,  # noqa: ANN001
+                 out: TextIO | None = None) -> None:  # fmt: skip
+        self.label, self.after, self.clock, self.out = label, after, clock, out
+        self.tasks: list[dict[str, Any]] = []
+
+    def __enter__(self) -> ProgressLines:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def add_task(self, description: str, total: float | None = None) -> int:
+        self.tasks.append({"description": description, "total": total, "done": 0.0,
+                           "shown": -1, "start": self.clock()})  # fmt: skip
+        return len(self.tasks) - 1
+
+    def update(self, task: int, completed: float | None = None, total: float | None = None,
+               description: str | None = None) -> None:  # fmt: skip
+        t = self.tasks[task]
+        for key, value in (("done", completed), ("total", total), ("description", description)):
+            if value is not None:
+                t[key] = value
+        elapsed = self.clock() - t["start"]
+        tenth = int(10 * t["done"] / t["total"]) if t["total"] else 0
+        if elapsed >= self.after and tenth > t["shown"]:
+            t["shown"] = tenth
+            total_text = f"{t['total']:g}" if t["total"] else "?"
+            print(f"ftaic: {self.label}: {t['description']} {t['done']:g}/{total_text} "
+                  f"({10 * tenth} %), {elapsed:.0f} s", file=self.out or sys.stderr,
+                  flush=True)  # fmt: skip
 
 
 def check_every(value: int) -> int:

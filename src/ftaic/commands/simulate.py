@@ -132,7 +132,7 @@ def _calibration_if_needed(s, source: str, reference: bool = False):
         task = bar.add_task("calibrate", total=s.fdi.calibration_runs + s.fdi.threshold_runs)
         return calibration_for(
             s,
-            progress=lambda done, total: bar.update(task, completed=done),
+            progress=lambda done, total: bar.update(task, completed=done, total=total),
             announce=lambda text: typer.echo(text, err=True),
             reference=reference,
         )
