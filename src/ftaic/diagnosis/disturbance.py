@@ -48,7 +48,7 @@ LABELS = ("nothing", "pending", "disturbance", "sensor_fault")
 OPEN = -1  # log.end of a disturbance still reported
 MAX_DISTURBANCES = 64  # disturbances kept per run (all are counted)
 QUIET_STEPS = 500  # Q with static moments
-STILL_SIGMAS = 4.0  # c of held_still: a healthy still arm fails it with probability ~1e-4
+STILL_SIGMAS = 4.0  # c of held_still's bands (its fail rates: docs/fdi.md#disturbances)
 
 
 class DisturbanceModel(NamedTuple):
