@@ -18,6 +18,9 @@ re-optimises the machine code of everything it calls, so a deep call tree made L
 the whole loop once per level (142 s of compile time, measured with numba's compile events);
 inlined, the loop is optimised once.
 
+``hot_reassoc`` is ``hot`` allowing LLVM to reassociate floating-point sums (the GP's dot
+products), so they run in vector lanes.
+
 Functions that allocate (a trial's work space, the step API) stay ordinary ``njit``.
 """
 
@@ -28,3 +31,6 @@ from numba import njit
 hot = njit(cache=True, _nrt=False)  # type: ignore[call-overload]
 hot_loop = njit(cache=True, _nrt=False, no_cpython_wrapper=True)  # type: ignore[call-overload]
 inlined = njit(inline="always")
+#: the one fastmath flag in the loop, ``reassoc`` for a sum LLVM may split into vector lanes
+#: (:func:`ftaic.fast.vector_math.dot`); no contraction, no finite-math assumptions
+hot_reassoc = njit(cache=True, _nrt=False, fastmath={"reassoc"})  # type: ignore[call-overload]

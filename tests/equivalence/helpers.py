@@ -281,7 +281,7 @@ def planar_camera(kind: str):
         "none": None,
     }[kind]
     obs = pack_observation(camera, robot.n, robot.task_dim)
-    observer = Observer(obs, model, work, np.empty(obs.x_train.shape[0]))
+    observer = Observer(obs, model, work, np.empty(obs.x_train_t.shape[1]))
     return camera, obs, observer
 
 

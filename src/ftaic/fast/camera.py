@@ -11,6 +11,7 @@ import math
 
 from ftaic.fast.layouts import EXACT_CAMERA, GP, GP_TABLE
 from ftaic.fast.robot import end_effector_into
+from ftaic.fast.vector_math import dot, exp_nonpositive_into
 from ftaic.jit import hot
 
 
@@ -55,29 +56,68 @@ def exact_camera_into(robot, chain_work, dist, q, want_jac, g, J):
 def se_kernel_into(cam, q, k):
     r"""The squared-exponential ARD kernel between q and every training input, Eq. (13):
     :math:`k_i = \sigma_f^2 \exp(-\tfrac12 \sum_j \theta_j (q_j - X_{ij})^2)` into ``k`` (N,)
-    (the white-noise term is on the training diagonal only)."""
-    X, theta = cam.x_train, cam.theta
-    N, n = X.shape
+    (the white-noise term is on the training diagonal only). One pass per joint over the
+    inputs stored by joint (``x_train_t``, (n, N)), then the vector exp: every loop runs over
+    the points, in SIMD lanes (:mod:`ftaic.fast.vector_math`)."""
+    X, theta = cam.x_train_t, cam.theta
+    n, N = X.shape
+    fill(k, 0.0)
+    for j in range(n):
+        qj, half_theta, row = q[j], -0.5 * theta[j], X[j]
+        for i in range(N):
+            d = qj - row[i]
+            k[i] += half_theta * (d * d)
+    exp_nonpositive_into(k, k)
     for i in range(N):
-        quad = 0.0
-        for j in range(n):
-            d = q[j] - X[i, j]
-            quad += theta[j] * d * d
-        k[i] = cam.signal_var * math.exp(-0.5 * quad)
+        k[i] *= cam.signal_var
 
 
 @hot
 def gp_mean_and_jacobian_into(cam, q, want_jac, g, J, k):
     r"""The GP's prediction and its Jacobian, Eq. (14): :math:`g = \bar y + s\,k^\top\alpha`,
     :math:`\partial g/\partial q_j = -s\,\theta_j (q_j\,k^\top\alpha - k^\top\alpha_{x,j})`
-    (GPCameraModel.mean_and_jacobian); ``k`` is an N-buffer for the kernel values."""
+    (GPCameraModel.mean_and_jacobian); ``k`` is an N-buffer for the kernel values. The sums
+    are vector dot products over the points (``alpha_t`` (m, N), ``alpha_x`` (m, n, N))."""
     se_kernel_into(cam, q, k)
-    alpha, alpha_x, theta = cam.alpha, cam.alpha_x, cam.theta
-    N, n = cam.x_train.shape
-    for o in range(alpha.shape[1]):
+    theta = cam.theta
+    for o in range(cam.alpha_t.shape[0]):
+        ka = dot(k, cam.alpha_t[o])
+        g[o] = cam.y_mean[o] + cam.y_scale[o] * ka
+        for j in range(theta.shape[0]):
+            if want_jac:
+                mom = dot(k, cam.alpha_x[o, j])
+                J[o, j] = cam.y_scale[o] * (-(q[j] * ka - mom) * theta[j])
+            else:
+                J[o, j] = 0.0
+
+
+@hot
+def se_kernel_scalar_into(cam, q, k):
+    r"""The previous :func:`se_kernel_into`, the same kernel a point at a time with libm's
+    exp (it read the inputs by point, now by joint): kept as the benchmark's baseline and
+    the vector kernel's compiled twin."""
+    X, theta = cam.x_train_t, cam.theta
+    n, N = X.shape
+    for i in range(N):
+        quad = 0.0
+        for j in range(n):
+            d = q[j] - X[j, i]
+            quad += theta[j] * d * d
+        k[i] = cam.signal_var * math.exp(-0.5 * quad)
+
+
+@hot
+def gp_mean_and_jacobian_scalar_into(cam, q, want_jac, g, J, k):
+    r"""The previous :func:`gp_mean_and_jacobian_into`, the same sums taken sequentially
+    over the points with :func:`se_kernel_scalar_into`: the benchmark's baseline and the
+    vector kernel's compiled twin; ``k`` is an N-buffer for the kernel values."""
+    se_kernel_scalar_into(cam, q, k)
+    alpha, alpha_x, theta = cam.alpha_t, cam.alpha_x, cam.theta
+    n, N = cam.x_train_t.shape
+    for o in range(alpha.shape[0]):
         ka = 0.0  # sequential; NumPy sums pairwise and its exp differs by an ulp: ~1e-12
         for i in range(N):
-            ka += k[i] * alpha[i, o]
+            ka += k[i] * alpha[o, i]
         g[o] = cam.y_mean[o] + cam.y_scale[o] * ka
         for j in range(n):
             if want_jac:
@@ -163,3 +203,14 @@ def observation_model_into(cam, robot, chain_work, q, want_jac, g, J, k):
         fill(g, 0.0)
         for o in range(J.shape[0]):
             fill(J[o], 0.0)
+
+
+@hot
+def repeat_gp_evaluation(cam, q, g, J, k, count, scalar):
+    """``count`` evaluations of the GP's mean and Jacobian at q, the vector kernel or (with
+    ``scalar``) the previous one: the benchmark's per-call cost inside compiled code."""
+    for _ in range(count):
+        if scalar:
+            gp_mean_and_jacobian_scalar_into(cam, q, True, g, J, k)
+        else:
+            gp_mean_and_jacobian_into(cam, q, True, g, J, k)

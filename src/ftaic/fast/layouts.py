@@ -51,6 +51,7 @@ JOINT = np.dtype(
         ("mass", "f8"),
         ("com", "f8", (3,)),  # centre of mass in the joint's frame
         ("inertia", "f8", (3, 3)),  # rotational inertia about the centre of mass
+        ("spatial_inertia", "f8", (6, 6)),  # about the joint's origin (Inertia.matrix())
         ("damping", "f8"),
         ("armature", "f8"),
     ]
@@ -102,12 +103,13 @@ class ObservationModel(NamedTuple):
     """g_v(μ_q) and its Jacobian: ``kind`` is a code of :data:`ftaic.vocabulary.CAMERA_MODELS`
     (the GP, the tabulated GP, the exact camera map, none). GP fields: training inputs,
     weights α = K⁻¹Y, α_x = αᵀ X per output and joint, Θ = diag(1/ℓ²), σ_f², the output
-    normalisation; table fields: the grid's origin, step and Hermite nodes."""
+    normalisation (inputs and α stored by joint and by output, contiguous over the points,
+    for the vector kernel); table fields: the grid's origin, step and Hermite nodes."""
 
     kind: int
     distortion: np.ndarray  # (3,) of the exact camera map
-    x_train: np.ndarray  # (N, n)
-    alpha: np.ndarray  # (N, m)
+    x_train_t: np.ndarray  # (n, N): the inputs by joint, contiguous over the points
+    alpha_t: np.ndarray  # (m, N)
     alpha_x: np.ndarray  # (m, n, N)
     theta: np.ndarray  # (n,)
     signal_var: float

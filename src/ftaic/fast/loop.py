@@ -267,7 +267,7 @@ def new_workspace(model):
     """A trial's work space for this model."""
     cfg = model.config
     chain_joints = cfg.n if model.robot.kind == CHAIN else 0
-    return make_workspace(cfg.n, cfg.m, model.camera.x_train.shape[0], chain_joints)
+    return make_workspace(cfg.n, cfg.m, model.camera.x_train_t.shape[1], chain_joints)
 
 
 @njit(cache=True, nogil=True)

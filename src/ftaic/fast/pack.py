@@ -175,10 +175,11 @@ def pack_observation(camera, n: int, m: int) -> ObservationModel:  # noqa: ANN00
     if isinstance(camera, DistortedCamera):
         kind, distortion = V.code("camera_model", "exact"), np.asarray(camera.distortion, float)
     if isinstance(exact, GPCameraModel):
-        gp = (exact.x_train, exact.alpha, exact.alpha_x, exact.theta, float(exact.signal_var),
+        gp = (np.ascontiguousarray(exact.x_train.T), np.ascontiguousarray(exact.alpha.T),
+              np.ascontiguousarray(exact.alpha_x), exact.theta, float(exact.signal_var),
               exact.y_mean, exact.y_scale)  # fmt: skip
     else:
-        gp = (np.zeros((1, n)), np.zeros((1, m)), np.zeros((m, n, 1)), np.zeros(n), 0.0,
+        gp = (np.zeros((n, 1)), np.zeros((m, 1)), np.zeros((m, n, 1)), np.zeros(n), 0.0,
               np.zeros(m), np.zeros(m))  # fmt: skip
     return ObservationModel(kind, distortion, *gp, *table)
 
