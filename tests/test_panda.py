@@ -13,6 +13,7 @@ pytest.importorskip(
 
 from ftaic.fast.chain import (  # noqa: E402
     chain_end_effector_into,
+    chain_forward_dynamics_crba_into,
     chain_forward_dynamics_into,
     chain_gravity_into,
     chain_mass_matrix_into,
@@ -57,7 +58,7 @@ def test_compiled_chain_equals_pinocchio(compensated):
     robot = panda(gravity_compensation=compensated)
     model, data = robot.pinocchio_model, robot.pinocchio_model.createData()
     rp, work = pack_chain(robot), chain_work(robot.n)
-    errs = dict.fromkeys(("rnea", "M", "fd", "G", "p", "J"), 0.0)
+    errs = dict.fromkeys(("rnea", "M", "fd", "fd_crba", "G", "p", "J"), 0.0)
     tau, M, ddq_c, g = np.empty(7), np.empty((7, 7)), np.empty(7), np.empty(7)
     p, J = np.empty(3), np.empty((3, 7))
     for q, dq, ddq, u in zip(*random_states(robot, 200, 1), strict=True):
@@ -67,6 +68,8 @@ def test_compiled_chain_equals_pinocchio(compensated):
         errs["M"] = max(errs["M"], rel_err(M, robot.mass_matrix(q)))
         chain_forward_dynamics_into(rp, work, q, dq, u, ddq_c)
         errs["fd"] = max(errs["fd"], rel_err(ddq_c, robot.forward_dynamics(q, dq, u)))
+        chain_forward_dynamics_crba_into(rp, work, q, dq, u, ddq_c)  # the previous twin
+        errs["fd_crba"] = max(errs["fd_crba"], rel_err(ddq_c, robot.forward_dynamics(q, dq, u)))
         chain_gravity_into(rp, work, q, g)
         errs["G"] = max(errs["G"], rel_err(g, robot.gravity_torque(q)))
         chain_end_effector_into(rp, work, q, True, p, J)

@@ -9,7 +9,9 @@ own frame):
 
 - RNEA, τ = M(q) q̈ + C(q, q̇) q̇ + G(q) (+ armature q̈), :func:`chain_rnea_into`;
 - M(q) column by column as RNEA(q, 0, e_j) without gravity, :func:`chain_mass_matrix_into`;
-- q̈ = M⁻¹ (u − D q̇ − RNEA(q, q̇, 0)) by Cholesky, :func:`chain_forward_dynamics_into`;
+- q̈ by the articulated-body algorithm (:mod:`ftaic.fast.aba`, O(n)),
+  :func:`chain_forward_dynamics_into`; the previous M⁻¹ (u − D q̇ − RNEA(q, q̇, 0)) by
+  Cholesky, :func:`chain_forward_dynamics_crba_into`, kept as its twin;
 - the end effector's position and its world-aligned translational Jacobian,
   :func:`chain_end_effector_into`.
 
@@ -24,6 +26,7 @@ import math
 
 import numpy as np
 
+from ftaic.fast.aba import aba_placed
 from ftaic.fast.layouts import JOINT, Chain
 from ftaic.jit import hot
 
@@ -56,7 +59,7 @@ def pack_chain(robot) -> Chain:  # noqa: ANN001 - a PinocchioRobot
         place, body = model.jointPlacements[i + 1], model.inertias[i + 1]
         joints[i] = (np.asarray(place.rotation), np.asarray(place.translation), axes[name],
                      body.mass, np.asarray(body.lever), np.asarray(body.inertia),
-                     model.damping[i], model.armature[i])  # fmt: skip
+                     np.asarray(body.matrix()), model.damping[i], model.armature[i])  # fmt: skip
     return Chain(
         n=n,
         frame_joint=parent - 1,
@@ -345,8 +348,20 @@ def _cholesky_solve_into(M, L, b, x):
 
 @hot
 def chain_forward_dynamics_into(chain, work, q, dq, u, ddq):
-    """q̈ = M(q)⁻¹ (u − D q̇ − (C(q, q̇) q̇ + G(q))) by Cholesky (PinocchioRobot.forward_dynamics,
-    which runs ABA on u − D q̇)."""
+    """q̈ = M(q)⁻¹ (u − D q̇ − (C(q, q̇) q̇ + G(q))) by the articulated-body algorithm on
+    τ = u − D q̇ (:mod:`ftaic.fast.aba`; PinocchioRobot.forward_dynamics, ``pin.aba``)."""
+    vec = work.vectors
+    chain_placements(chain, work, q)
+    for i in range(chain.n):
+        vec[RHS, i] = u[i] - chain.joints[i].damping * dq[i]
+    aba_placed(chain, work, dq, vec[RHS], ddq)
+
+
+@hot
+def chain_forward_dynamics_crba_into(chain, work, q, dq, u, ddq):
+    """The previous :func:`chain_forward_dynamics_into`, kept as its compiled twin and the
+    benchmark's baseline: q̈ = M(q)⁻¹ (u − D q̇ − (C(q, q̇) q̇ + G(q))) with M from n RNEA
+    passes, solved by Cholesky."""
     n, vec = chain.n, work.vectors
     chain_mass_matrix_into(chain, work, q, work.M)
     for j in range(n):
@@ -403,8 +418,12 @@ def chain_integrate_into(chain, work, code, q, dq, u, dt, q_out, dq_out):
 
 
 @hot
-def repeat_forward_dynamics(chain, work, q, dq, u, ddq, count):
-    """``count`` calls of :func:`chain_forward_dynamics_into` (the benchmark's per-call cost
-    inside compiled code, without Python's call overhead)."""
+def repeat_forward_dynamics(chain, work, q, dq, u, ddq, count, crba):
+    """``count`` calls of :func:`chain_forward_dynamics_into` (``crba``: of the previous
+    :func:`chain_forward_dynamics_crba_into`): the benchmark's per-call cost inside compiled
+    code, without Python's call overhead."""
     for _ in range(count):
-        chain_forward_dynamics_into(chain, work, q, dq, u, ddq)
+        if crba:
+            chain_forward_dynamics_crba_into(chain, work, q, dq, u, ddq)
+        else:
+            chain_forward_dynamics_into(chain, work, q, dq, u, ddq)

@@ -13,6 +13,7 @@ import numpy as np
 from numba import njit
 
 from ftaic.diagnosis.decision import DecisionWork
+from ftaic.fast.aba import SPATIAL_ROWS
 from ftaic.fast.chain import VECTORS
 
 BODY = np.dtype(
@@ -27,14 +28,21 @@ BODY = np.dtype(
         ("torque", "f8", (3,)),
         ("oR", "f8", (3, 3)),  # pose in the world
         ("op", "f8", (3,)),
+        ("IA", "f8", (6, 6)),  # the ABA's articulated inertia (ftaic.fast.aba)
+        ("spatial", "f8", (SPATIAL_ROWS, 6)),  # its 6-vectors (rows named there)
+        ("D", "f8"),  # S_i^T U_i + armature
+        ("u", "f8"),  # tau_i - S_i^T p^A_i
+        ("scratch", "f8", (6, 3, 3)),  # blocks of X^T I X
     ]
 )
 """One body's quantities in the chain's recursions (a structured record)."""
 
 
 class ChainWork(NamedTuple):
-    """The chain's recursions: per body its :data:`BODY` record, M, its Cholesky factor L,
-    and the length-n work vectors (rows named in :mod:`ftaic.fast.chain`)."""
+    """The chain's recursions: per body its :data:`BODY` record (the ABA's buffers
+    included: a record, not more arrays, because numba passes every array of a tuple as
+    several arguments to each function that takes it), M, its Cholesky factor L, and the
+    length-n work vectors (rows named in :mod:`ftaic.fast.chain`)."""
 
     bodies: np.ndarray  # (n,) BODY
     M: np.ndarray
