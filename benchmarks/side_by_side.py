@@ -1,6 +1,7 @@
 """Time two source trees side by side on the same machine, alternating, several times:
 the 20 s paper run on the compiled path (u-AIC + F_p + F_v + GP + FDI, best of 3), the 20 s
-Panda run with FDI (best of 3) and the step API (µs per call, best of 5 × 5000).
+Panda run with FDI (best of 3), the paper run with the exact GP (N = 512, no F, nothing
+kept, best of 3) and the step API (µs per call, best of 5 × 5000).
 
     python benchmarks/side_by_side.py BASE_TREE NEW_TREE [--rounds 3]
 
@@ -43,6 +44,15 @@ for key, path in (("paper_run_s", "scenarios/paper_encoder_fault.toml"),
     setup = prepared_setup(load_scenario(path))
     run_batch_fast(setup, [1], workers=1)  # warm: compile or load the cache
     out[key] = best(REPS, lambda: run_batch_fast(setup, [1], workers=1))
+# the exact GP (N = 512), no F, nothing kept: the bench's fast_exact_gp_run_s
+from ftaic.calibration import calibration_for
+from ftaic.sim.build import build_run
+paper = load_scenario("scenarios/paper_encoder_fault.toml")
+exact = paper.updated({"sensors": {"camera": {"gp_evaluation": "exact"}}})
+setup = build_run(exact, free_energy=False).with_calibration(calibration_for(paper))
+lean = lambda: run_batch_fast(setup, [1], workers=1, record=(), fdi_steps=False)
+lean()
+out["exact_gp_run_s"] = best(REPS, lean)
 from ftaic.control import UAIC
 s = load_scenario("scenarios/paper_healthy.toml")
 ctrl = UAIC.from_scenario(s)

@@ -100,6 +100,8 @@ def bench(
     rows = _batches(single.pop("table_setup"), batches, say)
     say("step API")
     step_us = _step_api_us(s)
+    say("GP evaluation, vector and scalar kernels")
+    gp_us = gp_evaluation_us(setup.controller.camera, setup.robot.n, setup.robot.task_dim)
     panda = panda_bench(Path(scenario_path).parent / "panda_encoder_fault.toml", say)
     ref, fast, fast_table = single["ref"], single["fast"], single["fast_table"]
     return {
@@ -114,7 +116,11 @@ def bench(
         "fast_table_run_s": fast_table,
         "speedup_table": ref / fast_table,
         "fast_exact_gp_run_s": single["fast_exact"],
+        "fast_exact_gp_us_per_step": single["fast_exact"] / K * 1e6,
         "gp_points": single["gp_points"],
+        "gp_evaluation_us": gp_us["vector"],
+        "gp_evaluation_scalar_us": gp_us["scalar"],
+        "limits": LIMITS,
         "real_time_factor_fast": (K * s.simulation.dt) / fast,
         "batches": rows,
         "runs_per_min_all_cores": 60 * rows[-1]["runs_per_s"] if rows else None,
@@ -206,6 +212,29 @@ def _step_api_us(s) -> float:  # noqa: ANN001
     return (time.perf_counter() - t) / calls * 1e6
 
 
+#: what the arithmetic needs (issue #14; docs/performance.md#what-the-arithmetic-needs): the
+#: Panda's step with the 7-D exact GP at N = 512, the planar exact GP's step and 20 s run
+LIMITS = {"panda_us_per_step": 10.0, "planar_exact_gp_us_per_step": 3.0, "planar_exact_gp_run_s": 0.060}
+
+
+def gp_evaluation_us(camera, n: int, m: int) -> dict[str, float]:  # noqa: ANN001 - a GP model
+    """µs per call of the GP's mean and Jacobian inside compiled code at the middle of the
+    training box: the vector kernel and the previous (scalar) one, side by side."""
+    from ftaic.fast.camera import repeat_gp_evaluation
+    from ftaic.fast.pack import pack_observation
+
+    gp = getattr(camera, "exact", camera)
+    obs = pack_observation(gp, n, m)
+    q = np.asarray(gp.x_train.mean(axis=0), dtype=float)
+    g, J, k = np.empty(m), np.empty((m, n)), np.empty(gp.x_train.shape[0])
+    out, calls = {}, 20_000
+    for name, scalar in (("vector", False), ("scalar", True)):
+        repeat_gp_evaluation(obs, q, g, J, k, 10, scalar)
+        best = _best_of(5, lambda s=scalar: repeat_gp_evaluation(obs, q, g, J, k, calls, s))
+        out[name] = best / calls * 1e6
+    return out
+
+
 def panda_bench(path: Path, say) -> dict[str, Any]:  # noqa: ANN001 - a progress callback
     """The Panda (issue #6), if the ``panda`` extra is installed and ``path`` exists: a 20 s
     run with FDI on one core, its reference on the first 2 s (per-step costs side by side),
@@ -245,11 +274,12 @@ def panda_bench(path: Path, say) -> dict[str, Any]:  # noqa: ANN001 - a progress
     chain, work = pack_chain(robot), chain_work(robot.n)
     q, dq, u = np.asarray(s.robot.q0), np.full(robot.n, 0.3), np.full(robot.n, 1.0)
     ddq = np.empty(robot.n)
-    repeat_forward_dynamics(chain, work, q, dq, u, ddq, 10)
-    calls = 100_000
-    compiled = (
-        _best_of(3, lambda: repeat_forward_dynamics(chain, work, q, dq, u, ddq, calls)) / calls
-    )
+    calls, compiled = 100_000, {}
+    for crba in (False, True):  # the ABA, and the previous CRBA + Cholesky
+        repeat_forward_dynamics(chain, work, q, dq, u, ddq, 10, crba)
+        compiled[crba] = _best_of(
+            3, lambda c=crba: repeat_forward_dynamics(chain, work, q, dq, u, ddq, calls, c)
+        ) / calls
     model = robot.pinocchio_model
     data = model.createData()
     python_calls = 20_000
@@ -261,14 +291,18 @@ def panda_bench(path: Path, say) -> dict[str, Any]:  # noqa: ANN001 - a progress
 
     pinocchio_call = _best_of(3, through_python) / python_calls
     K = setup.n_steps
+    gp_us = gp_evaluation_us(setup.controller.camera, robot.n, robot.task_dim)
     return {
+        "panda_gp_evaluation_us": gp_us["vector"],
+        "panda_gp_evaluation_scalar_us": gp_us["scalar"],
         "panda_scenario": s.name,
         "panda_fast_run_s": fast,
         "panda_fast_us_per_step": fast / K * 1e6,
         "panda_reference_us_per_step": ref_step * 1e6,
         "panda_speedup": ref_step * K / fast,
         "panda_gp_points": s.sensors.camera.gp_points,
-        "panda_forward_dynamics_compiled_us": compiled * 1e6,
+        "panda_forward_dynamics_compiled_us": compiled[False] * 1e6,
+        "panda_forward_dynamics_crba_us": compiled[True] * 1e6,
         "panda_aba_pinocchio_python_us": pinocchio_call * 1e6,
     }
 

@@ -63,9 +63,16 @@ def result_table(r: dict[str, Any]) -> Table:
         "fast path, tabulated GP, no F, no record",
         f"{r['fast_table_run_s'] * 1e3:.0f} ms ({r['speedup_table']:.0f}× the reference)",
     )
+    limits = r.get("limits", {})
     table.add_row(
         f"fast path, exact GP (N = {r['gp_points']}), no F, no record",
-        f"{r['fast_exact_gp_run_s'] * 1e3:.0f} ms",
+        f"{r['fast_exact_gp_run_s'] * 1e3:.0f} ms ({r['fast_exact_gp_us_per_step']:.1f} µs/step;"
+        f" limit {limits.get('planar_exact_gp_run_s', float('nan')) * 1e3:.0f} ms)",
+    )
+    table.add_row(
+        "GP mean + Jacobian, one call: vector / previous kernel",
+        f"{r['gp_evaluation_us']:.2f} / {r['gp_evaluation_scalar_us']:.2f} µs "
+        f"({r['gp_evaluation_scalar_us'] / r['gp_evaluation_us']:.1f}×)",
     )
     table.add_row("faster than real time", f"{r['real_time_factor_fast']:.0f}×")
     for row in r["batches"]:
@@ -80,15 +87,22 @@ def result_table(r: dict[str, Any]) -> Table:
     if "panda_fast_run_s" in r:
         table.add_row(
             f"Panda, one 20 s run with FDI (1 core, GP N = {r['panda_gp_points']})",
-            f"{r['panda_fast_run_s'] * 1e3:.0f} ms ({r['panda_fast_us_per_step']:.1f} µs/step)",
+            f"{r['panda_fast_run_s'] * 1e3:.0f} ms ({r['panda_fast_us_per_step']:.1f} µs/step;"
+            f" limit {limits.get('panda_us_per_step', float('nan')):.0f} µs/step)",
+        )
+        table.add_row(
+            "Panda GP (7-D) mean + Jacobian, one call: vector / previous kernel",
+            f"{r['panda_gp_evaluation_us']:.2f} / {r['panda_gp_evaluation_scalar_us']:.2f} µs "
+            f"({r['panda_gp_evaluation_scalar_us'] / r['panda_gp_evaluation_us']:.1f}×)",
         )
         table.add_row(
             "Panda, reference path",
             f"{r['panda_reference_us_per_step']:.0f} µs/step ({r['panda_speedup']:.0f}× slower)",
         )
         table.add_row(
-            "Panda forward dynamics: compiled / pin.aba from Python",
+            "Panda forward dynamics: compiled ABA / previous CRBA + Cholesky / pin.aba from Python",
             f"{r['panda_forward_dynamics_compiled_us']:.2f} / "
+            f"{r['panda_forward_dynamics_crba_us']:.2f} / "
             f"{r['panda_aba_pinocchio_python_us']:.2f} µs",
         )
     else:
