@@ -362,3 +362,19 @@ def test_a_forked_worker_reports_its_runs_through_the_queue():
     finally:
         progress.close_run_reports()
     assert progress.run_reporter("v") is None  # no queue: a Dask worker reports nothing
+
+
+def test_a_cancelled_local_pool_has_no_thread_left_for_the_exit_hook():
+    """Python 3.11's exit hook of ProcessPoolExecutor writes to the wakeup pipe of every
+    manager thread still alive, racing the thread's own close: a traceback ending in "Bad
+    file descriptor" after the one-line error of a full disk. close(cancel=True) joins it."""
+    import time
+
+    from ftaic.campaign.runner import _Local
+
+    local = _Local(1)
+    local.submit(time.sleep, 30.0)
+    manager = local.pool._executor_manager_thread
+    time.sleep(0.5)  # the worker has started the task
+    local.close(cancel=True)
+    assert manager is not None and not manager.is_alive()

@@ -144,10 +144,13 @@ class _Local:
 
     def close(self, cancel: bool = False) -> None:
         procs = list((getattr(self.pool, "_processes", None) or {}).values())
+        manager = getattr(self.pool, "_executor_manager_thread", None)
         self.pool.shutdown(wait=not cancel, cancel_futures=cancel)
         if cancel:  # the running chunks are lost anyway: do not wait for them
             for p in procs:
                 p.terminate()
+            if manager is not None:  # its wakeup pipe closed before exit: Python 3.11's
+                manager.join(timeout=5.0)  # exit hook races it ("Bad file descriptor")
         close_run_reports()
 
 
