@@ -49,7 +49,13 @@ OTHER_VALUES: dict[str, Any] = {
     "faults": [{"sensor": "encoder", "kind": "freeze", "channels": [0], "t_start": 0.1}],
     "disturbances": [{"kind": "block", "t_start": 0.05, "duration": 0.05}],
     "fdi.calibration": "another.npz",
+    "controller.pid.kp": [500.0, 250.0],
+    "controller.pid.kd": [30.0, 15.0],
+    "controller.pid.ki": [1000.0, 600.0],
+    "controller.pid.i_max": [0.3, 0.2],
 }
+#: a URDF arm's fields: a planar base takes none of them (test_the_key_changes_with_a_urdf_field)
+URDF_LEAVES = ("robot.urdf", "robot.end_effector", "robot.locked_joints", "robot.armature")
 
 
 def base_scenario(**changes: Any) -> Scenario:
@@ -126,7 +132,8 @@ def in_key(path: str) -> bool:
     return not any(path == p or path.startswith(p + ".") for p in NOT_KEY_SCENARIO_FIELDS)
 
 
-LEAVES = list(leaves(Scenario, base_scenario().model_dump()))
+LEAVES = [leaf for leaf in leaves(Scenario, base_scenario().model_dump())
+          if leaf[0] not in URDF_LEAVES]  # fmt: skip
 KEYED = [path for path, _, _ in LEAVES if in_key(path)]
 NOT_KEYED = [path for path, _, _ in LEAVES if not in_key(path)]
 
@@ -172,6 +179,28 @@ def test_the_key_changes_with(path):
 @pytest.mark.parametrize("path", NOT_KEYED)
 def test_the_key_ignores(path):
     assert calibration_key(changed(path)) == calibration_key(base_scenario())
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("urdf", "ur5_joint_limited_robot"), ("end_effector", "ee_link"), ("armature", 0.2)],
+)
+def test_the_key_changes_with_a_urdf_field(field, value, tmp_path):
+    """A URDF arm's file (its name or its content), end effector and armature are keyed."""
+    pytest.importorskip("pinocchio", reason="URDF arms need the panda extra")
+    from ftaic.robots.urdf import find_urdf
+
+    arm = {"model": "urdf", "urdf": "ur5_robot", "end_effector": "tool0", "q0": [0.0] * 6,
+           "dq0": [0.0] * 6}  # fmt: skip
+    sized = {"targets": [{"t": 0.0, "q": [0.1] * 6}], "controller": {"precision": {"prior": 0.1}}}
+    base = base_scenario().updated({"robot": arm, **sized})
+    assert calibration_key(base.updated({"robot": {field: value}})) != calibration_key(base)
+    copy = tmp_path / "arm.urdf"
+    copy.write_text(find_urdf("ur5_robot").read_text())
+    mine = base.updated({"robot": {"urdf": str(copy)}})
+    key = calibration_key(mine)
+    copy.write_text(copy.read_text().replace('name="ur5"', 'name="ur5b"', 1))
+    assert calibration_key(mine) != key  # the same path, another content
 
 
 def test_keyed_changes_give_distinct_keys():

@@ -53,15 +53,22 @@ def random_states(robot: PinocchioRobot, count: int, seed: int):
 def test_compiled_chain_equals_pinocchio(compensated):
     """RNEA, M (CRBA), forward dynamics (ABA), gravity, end effector and its Jacobian of the
     packed chain against Pinocchio at 200 random states within the URDF limits."""
+    errs = chain_errors(panda(gravity_compensation=compensated))
+    print(f"compiled chain vs Pinocchio (compensated={compensated}):", errs)
+    assert max(errs.values()) <= REL, errs
+
+
+def chain_errors(robot: PinocchioRobot, count: int = 200) -> dict[str, float]:
+    """The largest relative error of each compiled recursion against Pinocchio over ``count``
+    random states within the URDF limits."""
     import pinocchio as pin
 
-    robot = panda(gravity_compensation=compensated)
-    model, data = robot.pinocchio_model, robot.pinocchio_model.createData()
-    rp, work = pack_chain(robot), chain_work(robot.n)
+    model, data, n = robot.pinocchio_model, robot.pinocchio_model.createData(), robot.n
+    rp, work = pack_chain(robot), chain_work(n)
     errs = dict.fromkeys(("rnea", "M", "fd", "fd_crba", "G", "p", "J"), 0.0)
-    tau, M, ddq_c, g = np.empty(7), np.empty((7, 7)), np.empty(7), np.empty(7)
-    p, J = np.empty(3), np.empty((3, 7))
-    for q, dq, ddq, u in zip(*random_states(robot, 200, 1), strict=True):
+    tau, M, ddq_c, g = np.empty(n), np.empty((n, n)), np.empty(n), np.empty(n)
+    p, J = np.empty(3), np.empty((3, n))
+    for q, dq, ddq, u in zip(*random_states(robot, count, 1), strict=True):
         chain_rnea_into(rp, work, q, dq, ddq, True, tau)
         errs["rnea"] = max(errs["rnea"], rel_err(tau, pin.rnea(model, data, q, dq, ddq)))
         chain_mass_matrix_into(rp, work, q, M)
@@ -75,8 +82,7 @@ def test_compiled_chain_equals_pinocchio(compensated):
         chain_end_effector_into(rp, work, q, True, p, J)
         errs["p"] = max(errs["p"], rel_err(p, robot.end_effector_position(q)))
         errs["J"] = max(errs["J"], rel_err(J, robot.end_effector_jacobian(q)))
-    print(f"compiled chain vs Pinocchio (compensated={compensated}):", errs)
-    assert max(errs.values()) <= REL, errs
+    return errs
 
 
 def test_compiled_jacobian_equals_finite_differences():

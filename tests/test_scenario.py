@@ -256,7 +256,7 @@ CASES: list[tuple[str, Callable[[dict[str, Any]], None], str, tuple[str, ...]]] 
     # unknown names of integrators, controllers, models, disturbances
     ("unknown-integrator", edit(("simulation.integrator", "rk45")), "simulation.integrator", ("got 'rk45'", "expected one of 'euler', 'semi_implicit' or 'rk4'")),
     ("unknown-controller-type", edit(("controller.type", "mpc")), "controller.type", ("got 'mpc'", "expected one of 'uaic' or 'aic'")),
-    ("unknown-robot-model", edit(("robot.model", "ur5")), "robot.model", ("got 'ur5'", "'planar2dof', 'heavy' or 'panda'")),
+    ("unknown-robot-model", edit(("robot.model", "ur5")), "robot.model", ("got 'ur5'", "'planar2dof', 'heavy', 'panda' or 'urdf'")),
     ("unknown-disturbance", edit(("disturbances", [{"kind": "push", "t_start": 1.0, "duration": 1.0}])), "disturbances[0].kind", ("got 'push'", "expected one of 'block'")),
 ]  # fmt: skip
 

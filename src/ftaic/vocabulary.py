@@ -29,7 +29,7 @@ ActionPriorKind = Literal["none", "constant", "gravity"]
 # Options of the scenario and campaign files only (no code in the compiled path). Where an
 # option is a subset of a vocabulary above, the file's absence of the key stands for the rest
 # (e.g. no [controller.action_prior] table is the "none" of ActionPriorKind).
-RobotModelName = Literal["planar2dof", "heavy", "panda"]
+RobotModelName = Literal["planar2dof", "heavy", "panda", "urdf"]
 #: controller.type (the "ukf" of EstimatorName is a campaign variant's kind)
 ControllerType = Literal["uaic", "aic"]
 #: sensors.camera.model: the controller's observation model ("gp_table" is gp_evaluation)

@@ -71,7 +71,7 @@ from ftaic.config.scenario_load import load_scenario, scenario_from_dict
 from ftaic.config.scenario_schema import Scenario
 from ftaic.config.toml_io import drop_none, model_to_toml, read_toml
 from ftaic.errors import ConfigError
-from ftaic.robots import ROBOT_DIMS
+from ftaic.robots import robot_dims
 from ftaic.vocabulary import FAULT_KINDS, FAULT_PARAMETER, SENSORS, FaultKind, SensorName
 
 __all__ = [
@@ -157,7 +157,7 @@ class Campaign(CampaignFile):
     @property
     def camera_dim(self) -> int:
         """Coordinates the camera sees (the base scenario's robot)."""
-        return ROBOT_DIMS[self.base_scenario.robot.model][1]
+        return robot_dims(self.base_scenario.robot)[1]
 
     def is_healthy(self, i: int) -> bool:
         """Whether trial i has no sensor fault (the ``healthy_every`` pattern)."""

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any, NoReturn
 
 from ftaic.config.messages import show
 from ftaic.errors import ConfigError
-from ftaic.robots import ROBOT_DIMS
+from ftaic.robots import robot_dims
 from ftaic.vocabulary import FAULT_PARAMETER
 
 if TYPE_CHECKING:  # the schema calls these checks: a run-time import would be a cycle
@@ -33,7 +33,8 @@ def _length_ok(value: Any, allowed: tuple[int, ...]) -> bool:
 
 def check_consistency(s: Scenario, source: str) -> None:
     """Checks that need more than one field: lengths against n, times against the run."""
-    n, m = ROBOT_DIMS[s.robot.model]
+    _check_robot_source(s, source)
+    n, m = robot_dims(s.robot)
     _check_run(s, source, n)
     _check_precisions(s, source, n, m)
     _check_pid(s, source, n)
@@ -42,6 +43,34 @@ def check_consistency(s: Scenario, source: str) -> None:
     _check_targets(s, source, n)
     _check_faults(s, source, {"encoder": n, "velocity": n, "camera": m})
     _check_disturbances(s, source)
+
+
+URDF_FIELDS = ("urdf", "end_effector", "locked_joints", "armature")
+
+
+def _check_robot_source(s: Scenario, source: str) -> None:
+    """A URDF arm names its file and end effector, and both exist; a preset takes no URDF field."""
+    robot = s.robot
+    if robot.model != "urdf":
+        for name in URDF_FIELDS:
+            if getattr(robot, name) not in (None, []):
+                _fail(source, f"robot.{name}", getattr(robot, name),
+                      "expected it only with model = 'urdf' (remove it, or set model = 'urdf')")  # fmt: skip
+        return
+    from ftaic.robots.urdf import urdf_frame_exists
+
+    try:
+        robot_dims(robot)
+        if robot.end_effector is None:
+            _missing(source, "robot.end_effector",
+                     "give the frame the camera sees, a link or frame of the URDF")  # fmt: skip
+        if not urdf_frame_exists(robot.urdf or "", robot.end_effector):
+            _fail(source, "robot.end_effector", robot.end_effector,
+                  f"expected a link or frame of {robot.urdf}")  # fmt: skip
+    except ConfigError as exc:
+        message = str(exc)
+        raise ConfigError(message if message.startswith(source) else f"{source}: {message}"
+                          ) from None  # fmt: skip
 
 
 def _check_run(s: Scenario, source: str, n: int) -> None:
@@ -121,7 +150,7 @@ def _check_pid(s: Scenario, source: str, n: int) -> None:
             f"expected a number >= 0 or a list of {n} numbers >= 0 (integral limits, rad·s)",
         )
     i_max = pid.i_max if isinstance(pid.i_max, list) else [pid.i_max]
-    if any(x < 0 for x in i_max):
+    if any(x is not None and x < 0 for x in i_max):
         _fail(source, "controller.pid.i_max", pid.i_max, "expected limits >= 0")
 
 

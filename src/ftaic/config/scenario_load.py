@@ -17,4 +17,15 @@ __all__ = ["load_scenario", "scenario_from_dict"]
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file; every problem is a one-line ``ConfigError``."""
     path = Path(path)
-    return scenario_from_dict(read_toml(path, "scenario"), source=str(path))
+    data = read_toml(path, "scenario")
+    anchor_urdf(data, path.parent)
+    return scenario_from_dict(data, source=str(path))
+
+
+def anchor_urdf(data: dict, folder: Path) -> None:
+    """A relative ``robot.urdf`` found beside the scenario file becomes its absolute path
+    (a name of example-robot-data stays a name)."""
+    robot = data.get("robot")
+    urdf = robot.get("urdf") if isinstance(robot, dict) else None
+    if isinstance(urdf, str) and not Path(urdf).is_absolute() and (folder / urdf).is_file():
+        data["robot"]["urdf"] = str((folder / urdf).resolve())

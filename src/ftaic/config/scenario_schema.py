@@ -82,8 +82,25 @@ class RobotSection(Section):
 
     model: RobotModelName = Field(
         default="planar2dof",
-        description="preset arm: planar2dof (docs/conventions.md#the-planar-arm), heavy (its 5 kg link set) or panda "
-        "(7 joints; needs the panda extra)",
+        description="preset arm: planar2dof (docs/conventions.md#the-planar-arm), heavy (its 5 kg link set), panda "
+        "(7 joints; needs the panda extra) or urdf (any serial arm: robot.urdf, docs/urdf.md)",
+    )
+    urdf: str | None = Field(
+        default=None,
+        description="with model = 'urdf': a URDF file (relative paths from the scenario file) or "
+        "the name of an example-robot-data URDF, e.g. ur5_robot or xarm7 (docs/urdf.md)",
+    )
+    end_effector: str | None = Field(
+        default=None, description="with model = 'urdf': the frame whose origin the camera sees"
+    )
+    locked_joints: list[str] = Field(
+        default_factory=list,
+        description="with model = 'urdf': joints fixed at 0 (e.g. a gripper's fingers)",
+    )
+    armature: ScalarOrVector | None = Field(
+        default=None,
+        description="with model = 'urdf': reflected rotor inertia added to M's diagonal "
+        "(kg·m²), a number or one per joint; omitted: 0 (a URDF has none)",
     )
     gravity_compensation: bool = Field(
         default=False, description="the torque interface adds G(q) to the command (as the Panda's)"
@@ -215,18 +232,21 @@ class PID(Section):
     u = K_p (μ_d − μ_q) + K_d (q̇_d − μ_q̇) + K_i ι. Gains are a number, one per joint (a
     diagonal) or an n×n matrix. The UKF baseline drives the same PID."""
 
-    kp: float | Vector | Matrix = Field(
-        default_factory=lambda: [600.0, 300.0], description="proportional gain K_p (N·m/rad)"
+    kp: float | Vector | Matrix | None = Field(
+        default=None,
+        description="proportional gain K_p (N·m/rad); omitted: the robot's (docs/urdf.md#defaults)",
     )
-    kd: float | Vector | Matrix = Field(
-        default_factory=lambda: [40.0, 20.0], description="derivative gain K_d (N·m·s/rad)"
+    kd: float | Vector | Matrix | None = Field(
+        default=None,
+        description="derivative gain K_d (N·m·s/rad); omitted: the robot's",
     )
-    ki: float | Vector | Matrix = Field(
-        default_factory=lambda: [1500.0, 800.0], description="integral gain K_i (N·m/(rad·s))"
+    ki: float | Vector | Matrix | None = Field(
+        default=None, description="integral gain K_i (N·m/(rad·s)); omitted: the robot's"
     )
-    i_max: float | Vector = Field(
-        default_factory=lambda: [0.2, 0.1],
-        description="limit ι_max of the integral ι of μ_d − μ_q (rad·s): a number or one per joint",
+    i_max: float | Vector | None = Field(
+        default=None,
+        description="limit ι_max of the integral ι of μ_d − μ_q (rad·s): a number or one per "
+        "joint; omitted: the robot's",
     )
     i_clamp: IntegralClamp = Field(
         default="symmetric",

@@ -114,6 +114,18 @@ def calibration_key(s: Scenario) -> str:
             section = section[part]
         section.pop(leaf)
     data["fdi"] = {k: data["fdi"][k] for k in KEY_FDI_FIELDS}
+    if s.robot.model == "urdf":  # the file's content, not only its name
+        from ftaic.robots.urdf import find_urdf, urdf_digest
+
+        data["robot"]["urdf_content"] = urdf_digest(find_urdf(s.robot.urdf or ""))
+    else:  # a preset's key as before the URDF fields existed: its caches stay valid
+        for name in ("urdf", "end_effector", "locked_joints", "armature"):
+            data["robot"].pop(name)
+    if s.robot.model in ("planar2dof", "heavy"):  # a left-out gain is the one that runs
+        from ftaic.robots.planar2dof import PLANAR_PID
+
+        pid = data["controller"]["pid"]
+        pid.update({k: v for k, v in PLANAR_PID.items() if pid[k] is None})
     payload = json.dumps({"scenario": data, "format": FORMAT_VERSION}, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()[:20]
 
@@ -176,9 +188,9 @@ def load_calibration(path: str | Path) -> tuple[Calibration, dict]:
 
 def _test_widths(s: Scenario) -> dict[str, int]:
     """Channels of each test the scenario runs (the camera's only with a camera)."""
-    from ftaic.robots import ROBOT_DIMS
+    from ftaic.robots import robot_dims
 
-    n, m = ROBOT_DIMS[s.robot.model]
+    n, m = robot_dims(s.robot)
     camera = s.sensors.camera.enabled
     widths = {"controller": 2 * n + (m if camera else 0), "proprioceptive": 2 * n, "visual": m}
     return {t: widths[t] for t in s.fdi.tests if camera or t != "visual"}
@@ -216,9 +228,9 @@ def _disturbance_problem(cal: Calibration, s: Scenario) -> str | None:
         return None
     if cal.disturbance is None:
         return "it has no constants of the disturbance rule"
-    from ftaic.robots import ROBOT_DIMS
+    from ftaic.robots import robot_dims
 
-    n, m = ROBOT_DIMS[s.robot.model]
+    n, m = robot_dims(s.robot)
     return cal.disturbance.problem(channel_count(n, m), len(s.fdi.sequential.drifts) + 1)
 
 

@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ftaic.robots import ROBOT_DIMS
+from ftaic.robots import robot_dims
 from ftaic.scenario import Scenario
 from ftaic.sim.result import SimulationResult
 from ftaic.vocabulary import SENSORS as SENSOR_NAMES
@@ -169,7 +169,7 @@ def diagnose_faults(result: SimulationResult, scenario: Scenario) -> list[FaultD
             f.channels
             if f.channels is not None
             else list(
-                range(ROBOT_DIMS[scenario.robot.model][1] if f.sensor == "camera" else result.n)
+                range(robot_dims(scenario.robot)[1] if f.sensor == "camera" else result.n)
             )
         )
         correct = None

@@ -1,10 +1,17 @@
-"""Robot models: the planar 2-DOF arm (closed form); any URDF arm on Pinocchio (the Panda)."""
+"""Robot models: the planar 2-DOF arm (closed form); any URDF arm on Pinocchio (the Panda,
+``robot.model = "urdf"``)."""
+
+from __future__ import annotations
 
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 from ftaic.errors import ConfigError
 from ftaic.robots.base import Robot, cholesky_solve
 from ftaic.robots.planar2dof import PRESETS, Planar2DOF, Planar2DOFParameters
+
+if TYPE_CHECKING:
+    from ftaic.config.scenario_schema import RobotSection
 
 __all__ = [
     "PRESETS",
@@ -14,10 +21,46 @@ __all__ = [
     "Robot",
     "cholesky_solve",
     "make_robot",
+    "robot_dims",
+    "robot_from_section",
 ]
 
-#: (joints n, camera coordinates m) of each ``robot.model``, known without building the robot
+#: (joints n, camera coordinates m) of each preset ``robot.model``, known without building
+#: the robot; a URDF arm's come from its file (:func:`robot_dims`)
 ROBOT_DIMS: dict[str, tuple[int, int]] = {"planar2dof": (2, 2), "heavy": (2, 2), "panda": (7, 3)}
+
+
+def robot_dims(robot: RobotSection) -> tuple[int, int]:
+    """(joints n, camera coordinates m) of a scenario's ``[robot]``, without building it."""
+    if robot.model != "urdf":
+        return ROBOT_DIMS[robot.model]
+    from ftaic.robots.urdf import urdf_joint_count
+
+    if robot.urdf is None:
+        raise ConfigError("robot.urdf: required with model = 'urdf'; give a URDF file or an "
+                          "example-robot-data name, e.g. urdf = \"ur5_robot\"")  # fmt: skip
+    return urdf_joint_count(robot.urdf, tuple(robot.locked_joints)), 3
+
+
+def robot_from_section(robot: RobotSection) -> Robot:
+    """The arm of a scenario's ``[robot]``: a preset (:func:`make_robot`) or a URDF arm."""
+    if robot.model != "urdf":
+        return make_robot(robot.model, robot.gravity_compensation)
+    from ftaic.robots.pinocchio_robot import PinocchioRobot
+    from ftaic.robots.urdf import find_urdf
+
+    robot_dims(robot)  # the file, its locked joints
+    if robot.end_effector is None:
+        raise ConfigError("robot.end_effector: required with model = 'urdf'; give the frame "
+                          "the camera sees (a link or frame name of the URDF)")  # fmt: skip
+    armature = robot.armature if robot.armature is not None else 0.0
+    return PinocchioRobot(
+        urdf=str(find_urdf(robot.urdf or "")),
+        ee_frame=robot.end_effector,
+        locked=tuple(robot.locked_joints),
+        gravity=(0.0, 0.0, 0.0) if robot.gravity_compensation else (0.0, 0.0, -9.81),
+        armature=tuple(armature) if isinstance(armature, list) else float(armature),
+    )
 
 
 def make_robot(model: str, gravity_compensation: bool = False) -> Robot:

@@ -32,6 +32,19 @@ def _pinocchio() -> Any:
     return pinocchio
 
 
+def parsed_model(pin: Any, path: Path) -> Any:
+    """The URDF parsed by Pinocchio, or a one-line error saying why not."""
+    try:
+        model = pin.buildModelFromUrdf(str(path))
+    except (RuntimeError, ValueError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(f"robot.urdf: Pinocchio cannot read {path} ({first})") from None
+    if model.nq != model.nv:
+        raise ConfigError(f"robot.urdf: {path} has joints with nq != nv (continuous or "
+                          "floating); the loop runs revolute and prismatic joints")  # fmt: skip
+    return model
+
+
 def panda_urdf() -> Path:
     """The Panda URDF shipped by example-robot-data (found in its cmeel prefix)."""
     import sys
@@ -60,8 +73,9 @@ class PinocchioRobot(Robot):
     ee_frame: str
     locked: tuple[str, ...] = ()
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
-    #: reflected rotor inertia added to each joint's diagonal of M (kg·m²); a URDF has none
-    armature: float = 0.0
+    #: reflected rotor inertia added to each joint's diagonal of M (kg·m²), one number or one
+    #: per joint; a URDF has none
+    armature: float | tuple[float, ...] = 0.0
     task_dim: int = 3
     n: int = field(init=False)
     _model: Any = field(init=False, repr=False)
@@ -70,12 +84,16 @@ class PinocchioRobot(Robot):
 
     def __post_init__(self) -> None:
         pin = _pinocchio()
-        model = pin.buildModelFromUrdf(str(self.urdf))
+        model = parsed_model(pin, Path(self.urdf))
         if self.locked:
             ids = [model.getJointId(name) for name in self.locked]
             model = pin.buildReducedModel(model, ids, pin.neutral(model))
         model.gravity.linear = np.asarray(self.gravity, dtype=float)
-        model.armature = np.full(model.nv, float(self.armature))
+        armature = np.asarray(self.armature, dtype=float).ravel()
+        if armature.size not in (1, model.nv):
+            raise ConfigError(f"robot.armature: got {armature.size} values; expected one "
+                              f"number or {model.nv}, one per joint")  # fmt: skip
+        model.armature = np.broadcast_to(armature, (model.nv,)).copy()
         if not model.existFrame(self.ee_frame):
             raise ConfigError(f"robot: no frame {self.ee_frame!r} in {self.urdf}")
         object.__setattr__(self, "_model", model)

@@ -48,6 +48,11 @@ class Planar2DOFParameters:
     d2: float = 103.8566
 
 
+#: the planar arms' PID where ``[controller.pid]`` leaves a gain out (docs/decisions.md):
+#: |e_ss| <= 1e-3 rad noise-free on the paper's run
+PLANAR_PID: dict[str, list[float]] = {"kp": [600.0, 300.0], "kd": [40.0, 20.0],
+                                      "ki": [1500.0, 800.0], "i_max": [0.2, 0.1]}  # fmt: skip
+
 PRESETS: dict[str, Planar2DOFParameters] = {
     "planar2dof": Planar2DOFParameters(),
     "heavy": Planar2DOFParameters(m1=5.1368, m2=5.2418),

@@ -15,6 +15,35 @@ from ftaic.robots.base import Array, Robot
 IMAGE_PLANE = 2
 
 
+#: the planar arm's camera (the paper's): distortion coefficients, noise σ (m), reach L1 + L2 (m)
+PLANAR_DISTORTION = (-1.5e-3, 5e-6, 0.0)
+PLANAR_CAMERA_SIGMA = 0.01
+PLANAR_REACH = 1.0446 + 1.0111
+
+
+def scaled_distortion(reach: float, sigma: float) -> tuple[float, float, float]:
+    r"""The planar arm's distortion carried to an arm of ``reach`` (m, in the image plane)
+    seen with noise ``sigma`` (m): the same displacement in σ units at the same fraction of
+    the reach (docs/urdf.md#camera). With s = reach / L and the displacement
+    δ(r) = Σ_j K_j r^{2j+1}, δ'(s r)/σ' = δ(r)/σ holds for every r when
+
+    .. math:: K'_j = K_j \,(\sigma'/\sigma)\, s^{-(2j+1)}, \quad j = 1, 2, 3.
+    """
+    s, ratio = reach / PLANAR_REACH, sigma / PLANAR_CAMERA_SIGMA
+    k1, k2, k3 = PLANAR_DISTORTION
+    return (k1 * ratio / s**3, k2 * ratio / s**5, k3 * ratio / s**7)
+
+
+def image_plane_reach(robot: Robot, samples: int = 4000, seed: int = 0) -> float:
+    """The largest image-plane radius ‖(x, y)‖ of the end effector over configurations drawn
+    uniformly within the joint limits (each clipped to ±π), seeded."""
+    lo, hi = robot.position_limits  # type: ignore[attr-defined]
+    lo, hi = np.maximum(lo, -np.pi), np.minimum(hi, np.pi)
+    q = np.random.default_rng(seed).uniform(lo, hi, size=(samples, robot.n))
+    p = robot.end_effector_position(q)[..., :IMAGE_PLANE]
+    return float(np.sqrt(np.sum(p * p, axis=-1)).max())
+
+
 def barrel_distortion(p: Array, coefficients: tuple[float, float, float]) -> Array:
     r"""Brown radial distortion about the arm's base, in the image plane.
 

@@ -24,7 +24,7 @@ from ftaic.inference import (
     UAICSettings,
 )
 from ftaic.inference.estimator import EstimatorSettings
-from ftaic.robots import Robot, make_robot
+from ftaic.robots import Robot, robot_from_section
 from ftaic.scenario import Scenario, as_vector, scenario_gp_box
 from ftaic.sensors import DistortedCamera, ScheduledFault, SensorSuite
 
@@ -82,7 +82,7 @@ def build_camera_model(s: Scenario, robot: Robot) -> CameraModel | None:
     distortion = tuple(cam.distortion)
     if cam.model == "exact":
         return DistortedCamera(robot, distortion)  # type: ignore[arg-type]
-    low, high = scenario_gp_box(s)
+    low, high = gp_box(s, robot)
     settings = GPSettings(
         n_points=cam.gp_points,
         design=cam.gp_design,
@@ -92,7 +92,7 @@ def build_camera_model(s: Scenario, robot: Robot) -> CameraModel | None:
         sigma=cam.sigma if cam.gp_sigma is None else cam.gp_sigma,
         distortion=distortion,  # type: ignore[arg-type]
         restarts=cam.gp_restarts,
-        robot_key=s.robot.model,
+        robot_key=robot_key(s),
     )
     model = fitted_camera_model(robot, settings)
     if cam.gp_evaluation == "table":
@@ -102,6 +102,44 @@ def build_camera_model(s: Scenario, robot: Robot) -> CameraModel | None:
             )
         return TabulatedGP.build(model, low, high, cam.gp_table_points)
     return model
+
+
+def pid_gains(s: Scenario, robot: Robot) -> dict[str, Any]:
+    """``[controller.pid]``'s gains, each one left out taken from the robot: the planar
+    arms' :data:`PLANAR_PID`, a Pinocchio arm's critically damped PD (docs/urdf.md#defaults)."""
+    from ftaic.robots.planar2dof import PLANAR_PID
+    from ftaic.robots.urdf import model_pid
+
+    pid = s.controller.pid
+    given = {k: getattr(pid, k) for k in ("kp", "kd", "ki", "i_max")}
+    if all(v is not None for v in given.values()):
+        return given
+    if s.robot.model in ("planar2dof", "heavy"):
+        defaults = PLANAR_PID
+    else:
+        defaults = model_pid(robot, np.asarray(s.robot.q0), s.robot.gravity_compensation)
+    return {k: defaults[k] if v is None else v for k, v in given.items()}
+
+
+def gp_box(s: Scenario, robot: Robot) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The GP's training box: the scenario's, or a URDF arm's task box (docs/urdf.md#defaults)."""
+    from ftaic.robots.urdf import task_gp_box
+
+    if s.robot.model == "urdf" and s.sensors.camera.gp_box_joints is None:
+        limits = robot.position_limits  # type: ignore[attr-defined]
+        return task_gp_box(s.robot.q0, [t.q for t in s.targets], limits)
+    return scenario_gp_box(s)
+
+
+def robot_key(s: Scenario) -> str:
+    """What names the arm's kinematics in the GP cache: the preset, or the URDF's content,
+    locked joints and end effector."""
+    from ftaic.robots.urdf import find_urdf, urdf_digest
+
+    r = s.robot
+    if r.model != "urdf":
+        return r.model
+    return f"urdf-{urdf_digest(find_urdf(r.urdf or ''))}-{r.end_effector}-{'+'.join(r.locked_joints)}"
 
 
 def build_controller(
@@ -123,11 +161,12 @@ def build_controller(
             ),
             camera,
         )
+    gains = pid_gains(s, robot)
     pid = PIDGains(
-        kp=PIDGains.as_matrix(c.pid.kp, n),
-        kd=PIDGains.as_matrix(c.pid.kd, n),
-        ki=PIDGains.as_matrix(c.pid.ki, n),
-        i_max=as_vector(c.pid.i_max, n),
+        kp=PIDGains.as_matrix(gains["kp"], n),
+        kd=PIDGains.as_matrix(gains["kd"], n),
+        ki=PIDGains.as_matrix(gains["ki"], n),
+        i_max=as_vector(gains["i_max"], n),
         i_clamp=c.pid.i_clamp,
     )
     action_prior = None
@@ -202,7 +241,7 @@ def build_run(s: Scenario, source: str = "scenario", free_energy: bool = True) -
 
     ``free_energy=False`` skips evaluating F each step (Monte Carlo runs that need only
     residuals and trajectories; the u-AIC then records F as NaN)."""
-    robot = make_robot(s.robot.model, s.robot.gravity_compensation)
+    robot = robot_from_section(s.robot)
     n, steps = robot.n, s.n_steps
     camera_model = build_camera_model(s, robot)
     controller = build_controller(s, robot, camera_model, free_energy)
