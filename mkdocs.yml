@@ -37,7 +37,7 @@ nav:
       - Reliability: reliability.md
       - Disturbance or sensor fault?: disturbance_study.md
   - API reference:
-      - api/index.md
+      - Overview: api/index.md
       - ftaic: api/ftaic.md
       - ftaic.scenario: api/scenario.md
       - ftaic.simulation: api/simulation.md
