@@ -24,6 +24,7 @@ nav:
       - Monte Carlo campaigns: campaigns.md
       - Campaigns on a Dask cluster: cluster.md
       - The 7-DOF Panda: panda.md
+      - Your own arm (URDF): urdf.md
       - Fault detection, isolation and recovery: fdi.md
       - Examples: examples.md
   - Explanation:
