@@ -101,6 +101,33 @@ def test_left_out_gains_are_a_pd_critically_damped_on_the_mass_diagonal():
     assert gains["kp"] == 10.0 and np.all(ki > 0)
 
 
+def test_a_damped_joint_gets_the_derivative_gain_its_own_damping_leaves():
+    """The xArm7's URDF damps its joints by 2 to 10 N·m·s/rad: K_d + D = 2 ω M_ii, or K_d = 0
+    where D alone is more than critical."""
+    s = scenario_from_dict(urdf_scenario("xarm7"))
+    robot = robot_from_section(s.robot)
+    gains = pid_gains(s, robot)
+    m, d = np.diag(robot.mass_matrix(np.asarray(s.robot.q0))), np.diag(robot.damping_matrix())
+    kp, kd = np.asarray(gains["kp"]), np.asarray(gains["kd"])
+    omega = np.sqrt(kp / m)
+    assert np.all(d > 0) and np.any(kd == 0) and np.any(kd > 0)
+    assert np.allclose(np.where(kd > 0, kd + d, 2 * m * omega), 2 * m * omega)
+
+
+def test_the_calibration_key_follows_the_gains_that_run():
+    """Left out or written out, the same gains give the same key (and other gains another)."""
+    from ftaic.diagnosis.calibration import calibration_key
+
+    data = urdf_scenario("ur5")
+    data["fdi"]["enabled"] = True
+    left_out = scenario_from_dict(data)
+    written = left_out.updated({"controller": {"pid": pid_gains(left_out, robot_from_section(
+        left_out.robot))}})  # fmt: skip
+    assert calibration_key(written) == calibration_key(left_out)
+    assert calibration_key(written.updated({"controller": {"pid": {"kp": 1.0}}})) != \
+        calibration_key(left_out)
+
+
 def test_a_planar_scenario_without_gains_keeps_the_planar_pid():
     s = load_scenario(SCENARIOS / "paper_healthy.toml")
     data = s.model_dump()

@@ -121,11 +121,10 @@ def calibration_key(s: Scenario) -> str:
     else:  # a preset's key as before the URDF fields existed: its caches stay valid
         for name in ("urdf", "end_effector", "locked_joints", "armature"):
             data["robot"].pop(name)
-    if s.robot.model in ("planar2dof", "heavy"):  # a left-out gain is the one that runs
-        from ftaic.robots.planar2dof import PLANAR_PID
+    if any(v is None for v in data["controller"]["pid"].values()):  # a left-out gain:
+        from ftaic.robots.urdf import pid_with_defaults  # the one that runs
 
-        pid = data["controller"]["pid"]
-        pid.update({k: v for k, v in PLANAR_PID.items() if pid[k] is None})
+        data["controller"]["pid"] = pid_with_defaults(data["controller"]["pid"], s.robot)
     payload = json.dumps({"scenario": data, "format": FORMAT_VERSION}, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()[:20]
 

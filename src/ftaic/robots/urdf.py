@@ -3,7 +3,8 @@ or by its name in example-robot-data, checked for what the loop can run, and the
 the scenario leaves to the robot (PID gains, GP box).
 
 The PID default is the Panda preset's rule (docs/panda.md): a PD critically damped at
-ω = :data:`PD_BANDWIDTH` rad/s on the diagonal of M(q0), K_p = ω² M_ii, K_d = 2 ω M_ii;
+ω = :data:`PD_BANDWIDTH` rad/s on the diagonal of M(q0), K_p = ω² M_ii, K_d = 2 ω M_ii less
+the joint's own damping;
 with gravity compensated no integral (K_i = 0), else K_i = ω K_p / 2, which keeps the
 closed loop M s³ + K_d s² + K_p s + K_i stable (Routh: K_d K_p > M K_i, i.e. ω/2 < 2 ω).
 """
@@ -107,12 +108,33 @@ def critically_damped_pd(mass_diagonal: np.ndarray, bandwidth: float = PD_BANDWI
 
 
 def model_pid(robot: Any, q0: np.ndarray, gravity_compensated: bool) -> dict[str, list[float]]:
-    """The PID a URDF arm (or the Panda) gets when ``[controller.pid]`` leaves a gain out."""
+    """The PID a URDF arm (or the Panda) gets when ``[controller.pid]`` leaves a gain out:
+    :func:`critically_damped_pd`, less the joint's own damping D_ii, which damps the loop too
+    (K_d = max(2 ω M_ii − D_ii, 0): a joint damped more than critically by itself gets none)."""
     diag = np.diag(robot.mass_matrix(np.asarray(q0, dtype=float)))
     kp, kd = critically_damped_pd(diag)
+    kd = np.maximum(kd - np.diag(robot.damping_matrix()), 0.0)
     ki = np.zeros_like(kp) if gravity_compensated else 0.5 * PD_BANDWIDTH * kp
     return {"kp": kp.tolist(), "kd": kd.tolist(), "ki": ki.tolist(),
             "i_max": [DEFAULT_I_MAX] * len(kp)}  # fmt: skip
+
+
+def pid_with_defaults(pid: dict[str, Any], section: Any, robot: Any = None) -> dict[str, Any]:
+    """``[controller.pid]`` (a dict) with each gain it leaves out taken from the robot of
+    ``section`` (a scenario's ``[robot]``; ``robot``: that robot, if already built): the
+    planar presets' tuning, a Pinocchio arm's :func:`model_pid`."""
+    missing = [k for k in ("kp", "kd", "ki", "i_max") if pid.get(k) is None]
+    if not missing:
+        return pid
+    from ftaic.robots import robot_from_section
+    from ftaic.robots.planar2dof import PLANAR_PID
+
+    if section.model in ("planar2dof", "heavy"):
+        defaults: dict[str, Any] = PLANAR_PID
+    else:
+        arm = robot if robot is not None else robot_from_section(section)
+        defaults = model_pid(arm, np.asarray(section.q0), section.gravity_compensation)
+    return {**pid, **{k: defaults[k] for k in missing}}
 
 
 def task_gp_box(q0: list[float], targets: list[list[float]], limits: tuple[np.ndarray, np.ndarray]

@@ -106,19 +106,12 @@ def build_camera_model(s: Scenario, robot: Robot) -> CameraModel | None:
 
 def pid_gains(s: Scenario, robot: Robot) -> dict[str, Any]:
     """``[controller.pid]``'s gains, each one left out taken from the robot: the planar
-    arms' :data:`PLANAR_PID`, a Pinocchio arm's critically damped PD (docs/urdf.md#defaults)."""
-    from ftaic.robots.planar2dof import PLANAR_PID
-    from ftaic.robots.urdf import model_pid
+    arms' tuning, a Pinocchio arm's critically damped PD (docs/urdf.md#defaults)."""
+    from ftaic.robots.urdf import pid_with_defaults
 
     pid = s.controller.pid
     given = {k: getattr(pid, k) for k in ("kp", "kd", "ki", "i_max")}
-    if all(v is not None for v in given.values()):
-        return given
-    if s.robot.model in ("planar2dof", "heavy"):
-        defaults = PLANAR_PID
-    else:
-        defaults = model_pid(robot, np.asarray(s.robot.q0), s.robot.gravity_compensation)
-    return {k: defaults[k] if v is None else v for k, v in given.items()}
+    return pid_with_defaults(given, s.robot, robot)
 
 
 def gp_box(s: Scenario, robot: Robot) -> tuple[tuple[float, ...], tuple[float, ...]]:
