@@ -18,7 +18,7 @@ demo: $(STAMP)
 	$(BIN)/ftaic reproduce --out results/reproduce
 
 lint: $(STAMP)
-	$(BIN)/ruff check src tests
+	$(BIN)/ruff check src tests examples docs
 	$(BIN)/mypy src
 
 test: lint
