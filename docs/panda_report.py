@@ -2,7 +2,8 @@
 
 Needs the extra ftaic[panda]. Prints, one JSON line each: the GP camera model's accuracy
 against N and the training noise; the authors' tuning; the three Panda scenarios over 20
-seeds with and without recovery. Writes docs/figures/panda_encoder_fault.png. About 10 min
+seeds with and without recovery, as shipped and with the camera's distortion scaled to the
+arm (`scaled_camera`; arguments pick parts: gp authors scenarios figure scaled_camera). Writes docs/figures/panda_encoder_fault.png. About 10 min
 on 2 cores from an empty cache (GP fits, one calibration of 200 + 200 healthy runs).
 """
 
@@ -24,6 +25,7 @@ from ftaic.gp import GPSettings, fitted_camera_model  # noqa: E402
 from ftaic.robots import make_robot  # noqa: E402
 from ftaic.scenario import load_scenario, scenario_gp_box  # noqa: E402
 from ftaic.sensors import DistortedCamera  # noqa: E402
+from ftaic.sensors.camera import image_plane_reach, scaled_distortion  # noqa: E402
 from ftaic.sim.build import build_run  # noqa: E402
 from ftaic.simulation import prepared_setup  # noqa: E402
 
@@ -96,16 +98,27 @@ def authors_tuning() -> None:
     )
 
 
-def scenarios() -> None:
+def scaled_distortion_changes() -> dict:
+    """The planar arm's camera distortion carried to the Panda's reach and σ (docs/urdf.md#camera)."""
+    s = scenario("panda_healthy")
+    robot = make_robot("panda", gravity_compensation=True)
+    k = scaled_distortion(image_plane_reach(robot), s.sensors.camera.sigma)
+    return {"sensors": {"camera": {"distortion": list(k)}}}
+
+
+def scenarios(changes: dict | None = None, label: str = "shipped") -> None:
+    """The three scenarios over 20 seeds, with and without recovery; ``changes`` applied to
+    each (``label`` names them in the output)."""
     for which in ("healthy", "encoder_fault", "camera_fault"):
         for recovery in ("channel", "none"):
             if which == "healthy" and recovery == "none":
                 continue
-            s = scenario(f"panda_{which}", {"fdi": {"recovery": recovery}})
+            s = scenario(f"panda_{which}", {"fdi": {"recovery": recovery}} | (changes or {}))
             batch = run_batch_fast(prepared_setup(s), SEEDS, record=("q", "mu_q", "y_q"))
             runs = [batch.trial(i) for i in range(len(SEEDS))]
             out: dict = {
                 "scenario": s.name,
+                "variant": label,
                 "recovery": recovery,
                 "false_alarm_runs": sum(false_alarms(r, s)[0] > 0 for r in runs),
                 "e_ss_max_rad": max(
@@ -152,7 +165,18 @@ def encoder_fault_figure() -> None:
 
 
 if __name__ == "__main__":
-    gp_accuracy()
-    authors_tuning()
-    scenarios()
-    encoder_fault_figure()
+    import sys
+
+    parts = sys.argv[1:] or ["gp", "authors", "scenarios", "figure", "scaled_camera"]
+    if "gp" in parts:
+        gp_accuracy()
+    if "authors" in parts:
+        authors_tuning()
+    if "scenarios" in parts:
+        scenarios()
+    if "figure" in parts:
+        encoder_fault_figure()
+    if "scaled_camera" in parts:  # issue #15 item 5: the distortion scaled to the arm
+        changes = scaled_distortion_changes()
+        print(json.dumps(changes), flush=True)
+        scenarios(changes, "scaled_distortion")
