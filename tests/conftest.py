@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -82,3 +83,15 @@ def central_difference(f, x: np.ndarray, h: float = 1e-5) -> np.ndarray:
         e[j] = h
         cols.append((f(x + e) - f(x - e)) / (2 * h))
     return np.stack(cols, axis=-1)
+
+
+#: a progress log line off a terminal (ftaic.commands.common.ProgressLines): a phase that
+#: runs past 2 s prints them, so a loaded machine adds them to any command's stderr
+PROGRESS_LINE = re.compile(r"ftaic: .+ [\d.]+/[\d.?]+ \(\d+ %\), \d+ s")
+
+
+def without_progress(stderr: str) -> str:
+    """``stderr`` without its progress lines: what a test of messages should look at."""
+    kept = [line for line in stderr.splitlines(keepends=True)
+            if not PROGRESS_LINE.fullmatch(line.rstrip("\n"))]  # fmt: skip
+    return "".join(kept)

@@ -16,6 +16,8 @@ from ftaic.campaign.runner import run_campaign
 from ftaic.campaign.spec import load_campaign
 from ftaic.campaign.summary import summarize, write_outputs
 
+from .conftest import without_progress
+
 TINY = Path(__file__).parent / "data" / "tiny_campaign.toml"
 
 
@@ -112,7 +114,7 @@ def test_an_existing_folder_needs_resume(six):
         text=True,
     )
     assert res.returncode == 2
-    assert res.stderr.count("\n") == 1 and "--resume" in res.stderr
+    assert without_progress(res.stderr).count("\n") == 1 and "--resume" in res.stderr
 
 
 def test_a_trial_that_raises_is_recorded_and_the_campaign_goes_on(tmp_path, monkeypatch):
@@ -185,7 +187,8 @@ def test_resume_refuses_an_edited_base_scenario_naming_it(tmp_path):
     edited = subprocess.run([*cmd, "4", "--workers", "1", "--resume"], capture_output=True,
                             text=True)  # fmt: skip
     assert edited.returncode == 2
-    assert edited.stderr.count("\n") == 1 and "scenario of variant uaic_dyn" in edited.stderr
+    assert without_progress(edited.stderr).count("\n") == 1
+    assert "scenario of variant uaic_dyn" in edited.stderr
     assert "campaign file" not in edited.stderr  # the campaign file itself did not change
     assert len(pd.read_parquet(out / "trials.parquet")) == 3 * 2  # nothing was added
 
@@ -261,7 +264,7 @@ def test_a_damaged_part_on_resume_is_named_with_the_fix(tmp_path):
     part = sorted((out / "parts").glob("part-*.parquet"))[1]
     part.write_bytes(part.read_bytes()[:200])
     res = _campaign_cli(out, "--trials", "8", "--workers", "1", "--resume")
-    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert res.returncode == 2 and without_progress(res.stderr).count("\n") == 1, res.stderr
     assert part.name in res.stderr and f"rm {part}" in res.stderr
     part.unlink()
     again = _campaign_cli(out, "--trials", "8", "--workers", "1", "--resume")
@@ -271,7 +274,7 @@ def test_a_damaged_part_on_resume_is_named_with_the_fix(tmp_path):
 
 def test_a_bad_dask_address_is_one_line(tmp_path):
     res = _campaign_cli(tmp_path / "out", "--trials", "2", "--dask", "foo://bar")
-    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert res.returncode == 2 and without_progress(res.stderr).count("\n") == 1, res.stderr
     assert "--dask" in res.stderr and "foo://bar" in res.stderr
 
 
@@ -280,7 +283,7 @@ def test_a_scheduler_without_workers_is_said_after_the_timeout(tmp_path):
     with dd.LocalCluster(n_workers=0, processes=True, dashboard_address=None) as cluster:
         res = _campaign_cli(tmp_path / "out", "--trials", "2", "--dask",
                             cluster.scheduler_address, env={"FTAIC_DASK_WORKER_TIMEOUT": "2"})  # fmt: skip
-    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert res.returncode == 2 and without_progress(res.stderr).count("\n") == 1, res.stderr
     assert "no worker joined" in res.stderr and "dask worker" in res.stderr
 
 

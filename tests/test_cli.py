@@ -22,7 +22,7 @@ from ftaic import cli
 from ftaic.errors import NumericalError
 from ftaic.scenario import Scenario, load_scenario
 
-from .conftest import SCENARIOS, SPEC_COLUMNS, SUMMARY_KEYS
+from .conftest import SCENARIOS, SPEC_COLUMNS, SUMMARY_KEYS, without_progress
 
 COLUMNS = SPEC_COLUMNS
 #: the raw readings, appended after the spec's columns (camera disabled here: NaN)
@@ -45,7 +45,7 @@ def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
 def assert_one_line_error(proc: subprocess.CompletedProcess[str], *fragments: str) -> str:
     assert proc.returncode == 2, proc.stderr
     assert "Traceback" not in proc.stderr
-    lines = proc.stderr.splitlines()
+    lines = without_progress(proc.stderr).splitlines()
     assert len(lines) == 1, proc.stderr
     assert lines[0].startswith("error: ")
     for fragment in fragments:
@@ -204,7 +204,9 @@ def plotted(work: Path, short: Path) -> Path:
     out = work / "plotted"
     proc = run_cli("simulate", str(short), "--out", str(out), "--every", "10", "--plot", cwd=work)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stderr == ""  # no warning, no progress bar off a terminal
+    # no warning and no progress bar off a terminal; a phase that runs past 2 s logs its
+    # progress as lines (docs/campaigns.md#progress), as a loaded machine makes this one do
+    assert without_progress(proc.stderr) == "", proc.stderr
     assert proc.stdout.startswith(f"wrote {out}/trajectory.csv") and "response.png" in proc.stdout
     return out
 
@@ -382,7 +384,8 @@ def test_a_file_size_limit_leaves_no_file_cut_short(tmp_path):
                          capture_output=True, text=True, env=env, timeout=120,
                          preexec_fn=small_files)  # fmt: skip
     assert res.returncode == 2, res.stderr
-    assert res.stderr.count("\n") == 1 and "cannot write into" in res.stderr
+    err = without_progress(res.stderr)
+    assert err.count("\n") == 1 and "cannot write into" in err
     assert not (out / "trajectory.csv").exists() and not (out / "summary.json").exists()
     assert not [p for p in out.iterdir() if ".tmp" in p.name]
 

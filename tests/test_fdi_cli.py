@@ -15,7 +15,7 @@ from ftaic.scenario import load_scenario
 from ftaic.sim.build import build_run
 from ftaic.sim.closed_loop import run_batch
 
-from .conftest import SCENARIOS, SPEC_COLUMNS
+from .conftest import SCENARIOS, SPEC_COLUMNS, without_progress
 
 
 def _small_fault_scenario(tmp_path, duration=8.6):
@@ -203,6 +203,7 @@ def test_a_cache_folder_under_a_regular_file_is_refused_before_any_work(tmp_path
         res = subprocess.run([sys.executable, "-m", "ftaic", *args], capture_output=True,
                              text=True, env=env, timeout=600)  # fmt: skip
         assert res.returncode == 2, res.stderr
-        assert res.stderr.count("\n") == 1 and "FTAIC_CACHE_DIR" in res.stderr
+        err = without_progress(res.stderr)
+        assert err.count("\n") == 1 and "FTAIC_CACHE_DIR" in err
         assert str(blocker) in res.stderr and "is a file" in res.stderr
     assert not (tmp_path / "out").exists() and not (tmp_path / "c.npz").exists()
