@@ -205,11 +205,30 @@ def short_scenario(faults=None, disturbances=None):
     })  # fmt: skip
 
 
-@pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.toml")), ids=lambda p: p.stem)
+#: the URDF arms' scenarios (issue #15) came after [fdi]'s default changed: they run it, and
+#: docs/urdf.md's figures are measured with it
+URDF_ARMS = ("ur5_", "xarm7_")
+
+
+@pytest.mark.parametrize(
+    "path",
+    [p for p in sorted(SCENARIOS.glob("*.toml")) if not p.name.startswith(URDF_ARMS)],
+    ids=lambda p: p.stem,
+)
 def test_the_shipped_scenarios_pin_the_papers_test(path):
     """``make demo`` and ``ftaic reproduce`` report the paper's per-step test."""
     f = load_scenario(path).fdi
     assert f.detector == "per_step" and not f.disturbance.enabled
+
+
+@pytest.mark.parametrize(
+    "path",
+    [p for p in sorted(SCENARIOS.glob("*.toml")) if p.name.startswith(URDF_ARMS)],
+    ids=lambda p: p.stem,
+)
+def test_the_urdf_arms_run_the_default_detector(path):
+    f = load_scenario(path).fdi
+    assert f.detector == "sequential" and f.disturbance.enabled
 
 
 BLOCK = [{"kind": "block", "t_start": 0.3, "duration": 0.2}]  # the arm moves at 0.3 s
