@@ -54,8 +54,10 @@ OTHER_VALUES: dict[str, Any] = {
     "controller.pid.ki": [1000.0, 600.0],
     "controller.pid.i_max": [0.3, 0.2],
 }
-#: a URDF arm's fields: a planar base takes none of them (test_the_key_changes_with_a_urdf_field)
-URDF_LEAVES = ("robot.urdf", "robot.end_effector", "robot.locked_joints", "robot.armature")
+#: a URDF arm's fields: a planar base takes none of them (test_the_key_changes_with_a_urdf_field;
+#: plant.engine = "mujoco" needs a URDF arm: tests/test_mujoco_plant.py keys it)
+URDF_LEAVES = ("robot.urdf", "robot.end_effector", "robot.locked_joints", "robot.armature",
+               "plant.engine")  # fmt: skip
 
 
 def base_scenario(**changes: Any) -> Scenario:

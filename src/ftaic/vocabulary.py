@@ -45,6 +45,8 @@ DetectorName = Literal["per_step", "sequential"]
 #: fdi.visual.prediction: F_v's prediction x̂ (docs/fdi.md#f_vs-velocity-belief)
 VisualPrediction = Literal["controller", "dynamics"]
 DisturbanceKind = Literal["block"]
+#: plant.engine: what steps the true arm, the internal model or MuJoCo (docs/urdf.md#mujoco-as-the-plant)
+PlantEngine = Literal["internal", "mujoco"]
 #: a campaign variant's kind, the onset and channels of its faults, its static thresholds
 VariantKind = Literal["scenario", "ukf"]
 FaultOnset = Literal["moving_or_rest"]

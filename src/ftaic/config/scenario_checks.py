@@ -33,6 +33,7 @@ def _length_ok(value: Any, allowed: tuple[int, ...]) -> bool:
 
 def check_consistency(s: Scenario, source: str) -> None:
     """Checks that need more than one field: lengths against n, times against the run."""
+    _check_plant(s, source)
     _check_robot_source(s, source)
     n, m = robot_dims(s.robot)
     _check_run(s, source, n)
@@ -43,6 +44,14 @@ def check_consistency(s: Scenario, source: str) -> None:
     _check_targets(s, source, n)
     _check_faults(s, source, {"encoder": n, "velocity": n, "camera": m})
     _check_disturbances(s, source)
+
+
+def _check_plant(s: Scenario, source: str) -> None:
+    """MuJoCo compiles a URDF: the arm must be one (the Panda preset or robot.model = 'urdf')."""
+    if s.plant.engine == "mujoco" and s.robot.model not in ("panda", "urdf"):
+        _fail(source, "plant.engine", s.plant.engine,
+              f"MuJoCo needs a URDF arm, not robot.model = {s.robot.model!r}: set robot.model "
+              "= 'panda' or 'urdf', or plant.engine = 'internal'")  # fmt: skip
 
 
 URDF_FIELDS = ("urdf", "end_effector", "locked_joints", "armature")

@@ -45,6 +45,7 @@ from ftaic.vocabulary import (
     GPEvaluation,
     IntegralClamp,
     IntegratorName,
+    PlantEngine,
     PredictionName,
     RobotModelName,
     SensorName,
@@ -74,6 +75,16 @@ class Simulation(Section):
         default=1,
         description="steps between computing a torque and applying it: 1 (the authors') "
         "applies u_(k-1) during step k, 0 applies u_k within step k",
+    )
+
+
+class Plant(Section):
+    """``[plant]``: what steps the true arm; the controller keeps its own model (docs/urdf.md#mujoco-as-the-plant)."""
+
+    engine: PlantEngine = Field(
+        default="internal",
+        description="internal (the robot model and simulation.integrator) or mujoco (the "
+        "URDF compiled by MuJoCo, its Euler or RK4; needs robot.model panda or urdf)",
     )
 
 
@@ -364,6 +375,7 @@ class Scenario(Section):
     simulation: Simulation = Field(
         default_factory=Simulation, description="length, time step, seed and integration"
     )
+    plant: Plant = Field(default_factory=Plant, description="the simulated arm's engine")
     robot: RobotSection = Field(default_factory=RobotSection, description="the arm")
     sensors: Sensors = Field(default_factory=Sensors, description="the sensors")
     controller: Controller = Field(default_factory=Controller, description="the controller")
