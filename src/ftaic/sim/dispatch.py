@@ -28,7 +28,8 @@ def run(
     """Run a batch on the compiled path when it can run the set-up (and ``reference`` is
     False), else on the reference path. ``fdi_steps=False`` keeps only the detector's
     streamed summary (with the levels ``sweep``), not its per-step record."""
-    if not reference:
+    # the compiled loop integrates its own model: another plant engine (MuJoCo) runs here
+    if not reference and setup.scenario.plant.engine == "internal":
         from ftaic.fast.driver import run_batch_fast, supported
 
         if supported(setup) is None:

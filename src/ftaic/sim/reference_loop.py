@@ -24,7 +24,7 @@ from ftaic.diagnosis.fdi import FDIState
 from ftaic.diagnosis.isolation import NONE
 from ftaic.diagnosis.streaming import STREAM_SWEEP, split_step, summary_from_steps
 from ftaic.errors import ConfigError
-from ftaic.robots.integrators import get_integrator
+from ftaic.plants import plant_for
 from ftaic.seeds import Seed, seed_id
 from ftaic.sim.build import RunSetup
 from ftaic.sim.result import TRAJECTORY, DetectorRecord, MonitorRecord, SimulationResult, TestRecord
@@ -180,7 +180,7 @@ def run_batch(
     fdi_mode = "off" if fdi is None else fdi_mode
     if ctrl.kind == "ukf" and fdi_mode == "monitor":
         raise ConfigError("the UKF baseline has no monitor mode (its test needs no calibration)")
-    integrate = get_integrator(s.simulation.integrator)
+    plant = plant_for(s, robot)  # 6.'s internal model or MuJoCo
     delay = s.simulation.control_delay_steps
     B, K, n = len(seeds), setup.n_steps, robot.n
     q = np.tile(np.asarray(s.robot.q0, dtype=float), (B, 1))
@@ -213,7 +213,7 @@ def run_batch(
         if setup.blocked[k]:  # 6. the `block` disturbance holds the arm still
             dq = np.zeros_like(dq)
         else:
-            q, dq = integrate(robot, q, dq, u_applied, dt)
+            q, dq = plant.step(q, dq, u_applied, dt)
         u_prev = u_applied
         if progress is not None and (k % every == 0 or k == K - 1):
             progress(k + 1, K)
