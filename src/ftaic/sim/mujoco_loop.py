@@ -1,0 +1,125 @@
+"""The step API (:class:`ftaic.control.UAICStepper`) driving a MuJoCo plant from Python, as
+an external 1 kHz loop (a ROS node) would: read the sensors, ``step_diagnosed``, apply the
+torque, step MuJoCo (docs/urdf.md#mujoco-as-the-plant).
+
+The sensors are the scenario's, read as :class:`ftaic.sensors.SensorRun` reads them (the same
+noise streams for a seed, the same fault injection, camera frames), but for one trial and
+with the camera's point from MuJoCo's kinematics (:class:`StepSensors`: a tenth of the cost).
+The torque applied during step k is the stepper's u_{k-d} with d =
+``simulation.control_delay_steps``, as in the closed loop; the `block` disturbance holds the
+arm (q̇ = 0). The record is the trajectories and the isolations; the detector's per-step
+statistics stay inside the stepper (the closed loop, :func:`ftaic.simulation.simulate`,
+records them).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ftaic.control import UAICStepper
+from ftaic.plants.mujoco_plant import MujocoPlant
+from ftaic.robots import robot_from_section
+from ftaic.scenario import Scenario
+from ftaic.seeds import FAULT_NOISE_STREAM, SENSOR_NOISE_STREAM, trial_generators
+from ftaic.sensors import SensorSuite
+from ftaic.sensors.injection import fault_table, freeze_memory, inject_faults_into
+from ftaic.sensors.noise import BLOCK_ROWS
+from ftaic.sim.build import schedule
+
+
+def normal_rows(seed: int, stream: int, rows: int, width: int) -> np.ndarray:
+    """The first ``rows`` rows a :class:`~ftaic.sensors.noise.BatchNormalStream` of one trial
+    hands out (blocks of BLOCK_ROWS standard normals)."""
+    g = trial_generators([seed], stream)[0]
+    blocks = -(-rows // BLOCK_ROWS)
+    return np.concatenate([g.standard_normal((BLOCK_ROWS, width)) for _ in range(blocks)])[:rows]
+
+
+def distorted(p: np.ndarray, coefficients: tuple[float, float, float]) -> list[float]:
+    """:func:`ftaic.sensors.camera.barrel_distortion` of one 3-D point in Python floats (the
+    same operations; NumPy's overhead on three numbers was a tenth of a step):
+    p_d = p (1 + K_1 r² + K_2 r⁴ + K_3 r⁶) in the image plane, r² = p_x² + p_y²."""
+    x, y, z = p.tolist()
+    k1, k2, k3 = coefficients
+    r2 = x * x + y * y
+    f = 1.0 + k1 * r2 + k2 * r2**2 + k3 * r2**3
+    return [x * f, y * f, z]
+
+
+class StepSensors:
+    """One trial's sensors: y_k = [q_k, q̇_k, c(p_k)] + σ z_k, then the faults active at k,
+    then NaN on the camera between frames (c: the barrel distortion of the end effector's
+    position p_k); :meth:`read` equals ``SensorRun.read`` of the same seed."""
+
+    def __init__(self, suite: SensorSuite, seed: int, steps: int) -> None:
+        n, m = suite.robot.n, suite.camera_dim
+        self.suite, self.n, self.m = suite, n, m
+        sigma = np.repeat([suite.sigma_q, suite.sigma_dq, suite.sigma_v], [n, n, m])
+        self._noise = sigma * normal_rows(seed, SENSOR_NOISE_STREAM, steps, 2 * n + m)
+        noisy_faults = any(f.kind == "noise" for f in suite.faults)
+        self._extra = (normal_rows(seed, FAULT_NOISE_STREAM, steps, 2 * n + m) if noisy_faults
+                       else np.zeros((steps, 2 * n + m)))  # fmt: skip
+        self._table = fault_table(suite.faults, n, m)
+        self._held, self._held_set = freeze_memory(self._table)
+        k = np.arange(steps)[:, None]
+        active = (self._table.k_start <= k) & (k < self._table.k_end)
+        self._active: np.ndarray = np.asarray(active.any(axis=1))
+        self._clean = np.empty(2 * n + m)
+
+    def read(self, k: int, q: np.ndarray, dq: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The stacked reading [y_q, y_q̇, y_v] of step k at (q, q̇) with the end effector at p."""
+        s, n, clean = self.suite, self.n, self._clean
+        clean[:n], clean[n : 2 * n] = q, dq
+        clean[2 * n :] = distorted(p, s.camera.distortion) if s.camera else np.nan
+        y = clean + self._noise[k]
+        if self._active[k]:
+            inject_faults_into(self._table, k, s.dt, n, self.m, clean, self._extra[k], y,
+                               self._held, self._held_set)  # fmt: skip
+        if s.camera is not None and k % s.camera_period != 0:
+            y[2 * n :] = np.nan
+        return y
+
+
+@dataclass(frozen=True)
+class StepLoopRun:
+    """One run of :func:`step_loop`: (K, n) trajectories, the isolations, the wall time."""
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    u: np.ndarray
+    goal: np.ndarray
+    #: (step, sensor, channel) of each isolation the stepper reported
+    isolations: tuple[tuple[int, str, int | None], ...]
+    wall_time_s: float
+
+
+def step_loop(s: Scenario, ctrl: UAICStepper, plant: MujocoPlant, seed: int | None = None
+              ) -> StepLoopRun:  # fmt: skip
+    """Run scenario ``s`` (its targets, faults, disturbances, sensors; seed: its own) with the
+    controller ``ctrl`` on ``plant``, one step at a time; returns the record."""
+    suite, goals, blocked = schedule(s, robot_from_section(s.robot))
+    K, n, delay = s.n_steps, suite.robot.n, s.simulation.control_delay_steps
+    sensors = StepSensors(suite, s.simulation.seed if seed is None else seed, K)
+    q, dq = np.asarray(s.robot.q0, dtype=float), np.asarray(s.robot.dq0, dtype=float)
+    ctrl.reset(q, dq)
+    out = {name: np.empty((K, n)) for name in ("q", "dq", "u")}
+    isolations: list[tuple[int, str, int | None]] = []
+    start = time.perf_counter()
+    for k in range(K):
+        y = sensors.read(k, q, dq, plant.observe(q, dq))
+        _, diagnosis = ctrl.step_diagnosed(y, goals[k])
+        u = ctrl.u_hist[delay]  # u_{k-d}: the torque the plant gets this step
+        out["q"][k], out["dq"][k], out["u"][k] = q, dq, u
+        if diagnosis is not None and diagnosis.isolated is not None:
+            isolations.append((k, *diagnosis.isolated))
+        if blocked[k]:  # held still: the plant does not move
+            dq = np.zeros(n)
+        else:
+            q, dq = plant.advance(u)
+    wall = time.perf_counter() - start
+    t = np.arange(K) * s.simulation.dt
+    return StepLoopRun(t, out["q"], out["dq"], out["u"], goals, tuple(isolations), wall)
