@@ -99,6 +99,23 @@ def test_the_two_plants_agree_over_one_second_of_closed_loop(arm):
     assert np.abs(mujoco_run.dq - internal.dq).max() <= 100 * CLOSED_LOOP_RAD
 
 
+@pytest.mark.parametrize("arm", ARMS)
+def test_the_two_plants_agree_open_loop_under_a_recorded_torque_sequence(arm):
+    """The torques a closed loop applied, replayed open loop for 1 s on both plants."""
+    s = one_second(arm).updated({"disturbances": []})
+    torques = run_batch(build_run(s), [1]).u[0]
+    robot, mj_plant = mujoco_of(s)
+    internal = plant_for(s, robot)
+    q0, dq0 = np.asarray(s.robot.q0)[None], np.asarray(s.robot.dq0)[None]
+    (qa, dqa), (qb, dqb), worst = (q0, dq0), (q0, dq0), 0.0
+    for u in torques:
+        qa, dqa = internal.step(qa, dqa, u[None], s.simulation.dt)
+        qb, dqb = mj_plant.step(qb, dqb, u[None], s.simulation.dt)
+        worst = max(worst, np.abs(qa - qb).max())
+    assert np.abs(qa - q0).max() > 0.1
+    assert worst <= CLOSED_LOOP_RAD, worst
+
+
 def test_a_split_step_is_one_mj_step():
     """observe (mj_step1) + advance (mj_step2) = step_one (mj_step), bit for bit."""
     robot, plant = mujoco_of(one_second("ur5", engine="mujoco"))

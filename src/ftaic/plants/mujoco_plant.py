@@ -146,7 +146,6 @@ class MujocoPlant:
         euler = self.model.opt.integrator == mj.mjtIntegrator.mjINT_EULER
         self._begin = mj.mj_step1 if euler else mj.mj_kinematics
         self._end = mj.mj_step2 if euler else mj.mj_step
-        self._zero = np.zeros(self.model.nv)
         identity = np.array_equal(self.qpos, np.arange(self.model.nq))
         self._in_order = identity and np.array_equal(self.dof, np.arange(self.model.nv))
 
@@ -197,8 +196,12 @@ class MujocoPlant:
         effector's position, what a camera sees now; :meth:`advance` ends the step."""
         if self.ee_body < 0:
             raise ConfigError("plant: the end effector is not a body of MuJoCo's model")
-        self._load(q, dq, self._zero)
-        self._begin(self.model, self.data)
+        d = self.data  # (mj_step1 reads no force: advance sets qfrc_applied)
+        if self._in_order:
+            d.qpos[:], d.qvel[:] = q, dq
+        else:
+            d.qpos[self.qpos], d.qvel[self.dof] = q, dq
+        self._begin(self.model, d)
         return self.data.xpos[self.ee_body].copy()
 
     def advance(self, u: Array) -> tuple[Array, Array]:

@@ -105,21 +105,27 @@ def step_loop(s: Scenario, ctrl: UAICStepper, plant: MujocoPlant, seed: int | No
     K, n, delay = s.n_steps, suite.robot.n, s.simulation.control_delay_steps
     sensors = StepSensors(suite, s.simulation.seed if seed is None else seed, K)
     q, dq = np.asarray(s.robot.q0, dtype=float), np.asarray(s.robot.dq0, dtype=float)
+    precision = ctrl.precision.copy()  # recovery zeroes channels: restored after the run
     ctrl.reset(q, dq)
     out = {name: np.empty((K, n)) for name in ("q", "dq", "u")}
     isolations: list[tuple[int, str, int | None]] = []
+    commands = [np.zeros(n)] * delay  # u_{k-d}, ..., u_{k-1}: the torques still to apply
     start = time.perf_counter()
-    for k in range(K):
-        y = sensors.read(k, q, dq, plant.observe(q, dq))
-        _, diagnosis = ctrl.step_diagnosed(y, goals[k])
-        u = ctrl.u_hist[delay]  # u_{k-d}: the torque the plant gets this step
-        out["q"][k], out["dq"][k], out["u"][k] = q, dq, u
-        if diagnosis is not None and diagnosis.isolated is not None:
-            isolations.append((k, *diagnosis.isolated))
-        if blocked[k]:  # held still: the plant does not move
-            dq = np.zeros(n)
-        else:
-            q, dq = plant.advance(u)
-    wall = time.perf_counter() - start
+    try:
+        for k in range(K):
+            y = sensors.read(k, q, dq, plant.observe(q, dq))
+            u_k, diagnosis = ctrl.step_diagnosed(y, goals[k])
+            commands.append(u_k)
+            u = commands.pop(0)  # u_{k-d}: the torque the plant gets this step
+            out["q"][k], out["dq"][k], out["u"][k] = q, dq, u
+            if diagnosis is not None and diagnosis.isolated is not None:
+                isolations.append((k, *diagnosis.isolated))
+            if blocked[k]:  # held still: the plant does not move
+                dq = np.zeros(n)
+            else:
+                q, dq = plant.advance(u)
+        wall = time.perf_counter() - start
+    finally:
+        ctrl.precision = precision
     t = np.arange(K) * s.simulation.dt
     return StepLoopRun(t, out["q"], out["dq"], out["u"], goals, tuple(isolations), wall)
