@@ -103,6 +103,7 @@ def bench(
     say("GP evaluation, vector and scalar kernels")
     gp_us = gp_evaluation_us(setup.controller.camera, setup.robot.n, setup.robot.task_dim)
     panda = panda_bench(Path(scenario_path).parent / "panda_encoder_fault.toml", say)
+    panda.update(mujoco_bench(Path(scenario_path).parent / "panda_encoder_fault.toml", say))
     ref, fast, fast_table = single["ref"], single["fast"], single["fast_table"]
     return {
         **panda,
@@ -214,7 +215,8 @@ def _step_api_us(s) -> float:  # noqa: ANN001
 
 #: what the arithmetic needs (issue #14; docs/performance.md#what-the-arithmetic-needs): the
 #: Panda's step with the 7-D exact GP at N = 512, the planar exact GP's step and 20 s run
-LIMITS = {"panda_us_per_step": 10.0, "planar_exact_gp_us_per_step": 3.0, "planar_exact_gp_run_s": 0.060}
+LIMITS = {"panda_us_per_step": 10.0, "planar_exact_gp_us_per_step": 3.0, "planar_exact_gp_run_s": 0.060,
+          "mujoco_panda_run_s": 2.0}  # issue #15 item 2: a MuJoCo Panda 20 s run on one core
 
 
 def gp_evaluation_us(camera, n: int, m: int) -> dict[str, float]:  # noqa: ANN001 - a GP model
@@ -304,6 +306,44 @@ def panda_bench(path: Path, say) -> dict[str, Any]:  # noqa: ANN001 - a progress
         "panda_forward_dynamics_compiled_us": compiled[False] * 1e6,
         "panda_forward_dynamics_crba_us": compiled[True] * 1e6,
         "panda_aba_pinocchio_python_us": pinocchio_call * 1e6,
+    }
+
+
+def mujoco_bench(path: Path, say) -> dict[str, Any]:  # noqa: ANN001 - a progress callback
+    """The Panda on MuJoCo (issue #15 item 2), if pinocchio and mujoco are installed: a 20 s
+    run of the scenario with ``[plant] engine = "mujoco"`` as the step API drives it from
+    Python (:func:`ftaic.sim.mujoco_loop.step_loop`: sensors, ``step_diagnosed``, ``mj_step``)
+    with FDI on one core, best of 3, and one MuJoCo step alone. The detector's calibration
+    is the internal plant's (docs/urdf.md#mujoco-as-the-plant)."""
+    try:
+        import mujoco  # noqa: F401
+        import pinocchio  # noqa: F401
+    except ImportError:
+        return {"mujoco_panda": "skipped: pip install mujoco 'ftaic[panda]'"}
+    from ftaic.control import UAICStepper
+    from ftaic.plants.mujoco_plant import MujocoPlant
+    from ftaic.robots import robot_from_section
+    from ftaic.sim.mujoco_loop import step_loop
+
+    s = load_scenario(path)
+    say("MuJoCo Panda: the step API and its calibration (cached after the first time)")
+    ctrl = UAICStepper.from_scenario(s)
+    on_mujoco = s.updated({"plant": {"engine": "mujoco"}})
+    sim = on_mujoco.simulation
+    plant = MujocoPlant.for_robot(robot_from_section(on_mujoco.robot), sim.dt, sim.integrator)
+    say("MuJoCo Panda: one 20 s run of the step-API loop on MuJoCo (best of 3)")
+    runs: list[Any] = []
+    best = _best_of(3, lambda: runs.append(step_loop(on_mujoco, ctrl, plant)))
+    q, dq, u = np.asarray(s.robot.q0), np.full(plant.model.nv, 0.3), np.full(plant.model.nv, 1.0)
+    calls = 20_000
+    one_step = _best_of(3, lambda: [plant.step_one(q, dq, u) for _ in range(calls)]) / calls
+    K = on_mujoco.n_steps
+    return {
+        "mujoco_panda_scenario": f"{s.name} with [plant] engine = 'mujoco'",
+        "mujoco_panda_run_s": best,
+        "mujoco_panda_us_per_step": best / K * 1e6,
+        "mujoco_panda_isolations": [list(e) for e in runs[-1].isolations],
+        "mujoco_step_us": one_step * 1e6,
     }
 
 
