@@ -172,6 +172,34 @@ def test_the_loop_tracks_a_mujoco_arm_heavier_than_its_model():
     assert e_ss <= 1e-3, e_ss
 
 
+def test_the_step_loop_reports_the_isolations_step_diagnosed_reports():
+    """step_loop reads the diagnosis only when isolation_count grows: the same isolations,
+    at the same steps, as a loop that reads step_diagnosed at every step."""
+    from ftaic.control import UAICStepper
+
+    full = load_scenario(SCENARIOS / "ur5_encoder_fault.toml")
+    ctrl = UAICStepper.from_scenario(full)  # its cached calibration
+    s = full.updated({"simulation": {"duration": 1.6}, "targets": [full.targets[0].model_dump()],
+                      "faults": [dict(full.faults[0].model_dump(), t_start=1.0)]})  # fmt: skip
+    robot, plant = mujoco_of(s)
+    r = step_loop(s, ctrl, plant)
+    assert r.isolations and r.isolations[0][1:] == ("encoder", 1), r.isolations
+    suite, goals, _ = schedule(s, robot)
+    sensors, q, dq = StepSensors(suite, s.simulation.seed, s.n_steps), r.q[0], r.dq[0]
+    precision = ctrl.precision.copy()
+    ctrl.reset(q, dq)
+    every_step = []
+    for k in range(s.n_steps):
+        _, diagnosis = ctrl.step_diagnosed(sensors.read(k, q, dq, plant.observe(q, dq)), goals[k])
+        if diagnosis is not None and diagnosis.isolated is not None:
+            every_step.append((k, *diagnosis.isolated))
+        assert ctrl.isolation_count == len(every_step)
+        q, dq = plant.advance(ctrl.u_hist[s.simulation.control_delay_steps])
+    ctrl.precision = precision
+    assert tuple(every_step) == r.isolations
+    assert np.array_equal(q, plant.step_one(r.q[-1], r.dq[-1], r.u[-1])[0])
+
+
 def test_mujoco_on_the_planar_arm_is_one_line():
     s = load_scenario(SCENARIOS / "paper_healthy.toml")
     with pytest.raises(ConfigError) as err:

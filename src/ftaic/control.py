@@ -355,6 +355,13 @@ class UAICStepper:
         return StepDiagnosis(any(alarms.values()), alarms, isolated, dropouts, missing,
                              label == "disturbance", label)  # fmt: skip
 
+    @property
+    def isolation_count(self) -> int:
+        """Isolations since :meth:`reset`: a loop that reacts only to isolations reads
+        :attr:`diagnosis` when this grows, not at every step (building it costs a quarter
+        of the Panda's step)."""
+        return int(self._state.detector.counters[0]["events"])
+
     def _channel_name(self, i: int) -> tuple[str, int]:
         """(sensor, channel) of stacked channel i of [y_q, y_q̇, y_v]."""
         n = self._n

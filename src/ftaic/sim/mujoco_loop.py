@@ -1,6 +1,7 @@
 """The step API (:class:`ftaic.control.UAICStepper`) driving a MuJoCo plant from Python, as
-an external 1 kHz loop (a ROS node) would: read the sensors, ``step_diagnosed``, apply the
-torque, step MuJoCo (docs/urdf.md#mujoco-as-the-plant).
+an external 1 kHz loop (a ROS node) would: read the sensors, ``step``, apply the torque,
+step MuJoCo, and read the diagnosis when the stepper isolated something
+(docs/urdf.md#mujoco-as-the-plant).
 
 The sensors are the scenario's, read as :class:`ftaic.sensors.SensorRun` reads them (the same
 noise streams for a seed, the same fault injection, camera frames), but for one trial and
@@ -109,17 +110,19 @@ def step_loop(s: Scenario, ctrl: UAICStepper, plant: MujocoPlant, seed: int | No
     ctrl.reset(q, dq)
     out = {name: np.empty((K, n)) for name in ("q", "dq", "u")}
     isolations: list[tuple[int, str, int | None]] = []
+    seen = 0  # isolations reported
     commands = [np.zeros(n)] * delay  # u_{k-d}, ..., u_{k-1}: the torques still to apply
     start = time.perf_counter()
     try:
         for k in range(K):
             y = sensors.read(k, q, dq, plant.observe(q, dq))
-            u_k, diagnosis = ctrl.step_diagnosed(y, goals[k])
-            commands.append(u_k)
+            commands.append(ctrl.step(y, goals[k]))
             u = commands.pop(0)  # u_{k-d}: the torque the plant gets this step
             out["q"][k], out["dq"][k], out["u"][k] = q, dq, u
-            if diagnosis is not None and diagnosis.isolated is not None:
-                isolations.append((k, *diagnosis.isolated))
+            if ctrl.isolation_count > seen:  # the diagnosis only when it says more
+                seen, diagnosis = ctrl.isolation_count, ctrl.diagnosis
+                if diagnosis is not None and diagnosis.isolated is not None:
+                    isolations.append((k, *diagnosis.isolated))
             if blocked[k]:  # held still: the plant does not move
                 dq = np.zeros(n)
             else:
