@@ -312,8 +312,8 @@ def panda_bench(path: Path, say) -> dict[str, Any]:  # noqa: ANN001 - a progress
 def mujoco_bench(path: Path, say) -> dict[str, Any]:  # noqa: ANN001 - a progress callback
     """The Panda on MuJoCo (issue #15 item 2), if pinocchio and mujoco are installed: a 20 s
     run of the scenario with ``[plant] engine = "mujoco"`` as the step API drives it from
-    Python (:func:`ftaic.sim.mujoco_loop.step_loop`: sensors, ``step_diagnosed``, ``mj_step``)
-    with FDI on one core, best of 3, and one MuJoCo step alone. The detector's calibration
+    Python (:func:`ftaic.sim.mujoco_loop.step_loop`: sensors, ``step``, ``mj_step``) with FDI
+    on one core, best of 3 (wall time; its CPU time beside it), and one MuJoCo step alone. The detector's calibration
     is the internal plant's (docs/urdf.md#mujoco-as-the-plant)."""
     try:
         import mujoco  # noqa: F401
@@ -333,7 +333,14 @@ def mujoco_bench(path: Path, say) -> dict[str, Any]:  # noqa: ANN001 - a progres
     plant = MujocoPlant.for_robot(robot_from_section(on_mujoco.robot), sim.dt, sim.integrator)
     say("MuJoCo Panda: one 20 s run of the step-API loop on MuJoCo (best of 3)")
     runs: list[Any] = []
-    best = _best_of(3, lambda: runs.append(step_loop(on_mujoco, ctrl, plant)))
+    cpu: list[float] = []  # the process's CPU time too: the machine may be shared
+
+    def one_run() -> None:
+        start = time.process_time()
+        runs.append(step_loop(on_mujoco, ctrl, plant))
+        cpu.append(time.process_time() - start)
+
+    best = _best_of(3, one_run)
     q, dq, u = np.asarray(s.robot.q0), np.full(plant.model.nv, 0.3), np.full(plant.model.nv, 1.0)
     calls = 20_000
     one_step = _best_of(3, lambda: [plant.step_one(q, dq, u) for _ in range(calls)]) / calls
@@ -342,6 +349,7 @@ def mujoco_bench(path: Path, say) -> dict[str, Any]:  # noqa: ANN001 - a progres
         "mujoco_panda_scenario": f"{s.name} with [plant] engine = 'mujoco'",
         "mujoco_panda_run_s": best,
         "mujoco_panda_us_per_step": best / K * 1e6,
+        "mujoco_panda_cpu_s": min(cpu),
         "mujoco_panda_isolations": [list(e) for e in runs[-1].isolations],
         "mujoco_step_us": one_step * 1e6,
     }
