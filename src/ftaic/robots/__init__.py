@@ -4,11 +4,13 @@
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from ftaic.errors import ConfigError
 from ftaic.robots.base import Robot, cholesky_solve
-from ftaic.robots.planar2dof import PRESETS, Planar2DOF, Planar2DOFParameters
+from ftaic.robots.planar2dof import PLANAR_PID, PRESETS, Planar2DOF, Planar2DOFParameters
 
 if TYPE_CHECKING:
     from ftaic.config.scenario_schema import RobotSection
@@ -21,6 +23,7 @@ __all__ = [
     "Robot",
     "cholesky_solve",
     "make_robot",
+    "pid_with_defaults",
     "robot_dims",
     "robot_from_section",
 ]
@@ -61,6 +64,23 @@ def robot_from_section(robot: RobotSection) -> Robot:
         gravity=(0.0, 0.0, 0.0) if robot.gravity_compensation else (0.0, 0.0, -9.81),
         armature=tuple(armature) if isinstance(armature, list) else float(armature),
     )
+
+
+def pid_with_defaults(pid: dict[str, Any], section: Any, robot: Any = None) -> dict[str, Any]:
+    """``[controller.pid]`` (a dict) with each gain it leaves out taken from the robot of
+    ``section`` (a scenario's ``[robot]``; ``robot``: that robot, if already built): the
+    planar presets' tuning, a Pinocchio arm's :func:`model_pid`."""
+    missing = [k for k in ("kp", "kd", "ki", "i_max") if pid.get(k) is None]
+    if not missing:
+        return pid
+    from ftaic.robots.urdf import model_pid
+
+    if section.model in ("planar2dof", "heavy"):
+        defaults: dict[str, Any] = PLANAR_PID
+    else:
+        arm = robot if robot is not None else robot_from_section(section)
+        defaults = model_pid(arm, np.asarray(section.q0), section.gravity_compensation)
+    return {**pid, **{k: defaults[k] for k in missing}}
 
 
 def make_robot(model: str, gravity_compensation: bool = False) -> Robot:

@@ -119,24 +119,6 @@ def model_pid(robot: Any, q0: np.ndarray, gravity_compensated: bool) -> dict[str
             "i_max": [DEFAULT_I_MAX] * len(kp)}  # fmt: skip
 
 
-def pid_with_defaults(pid: dict[str, Any], section: Any, robot: Any = None) -> dict[str, Any]:
-    """``[controller.pid]`` (a dict) with each gain it leaves out taken from the robot of
-    ``section`` (a scenario's ``[robot]``; ``robot``: that robot, if already built): the
-    planar presets' tuning, a Pinocchio arm's :func:`model_pid`."""
-    missing = [k for k in ("kp", "kd", "ki", "i_max") if pid.get(k) is None]
-    if not missing:
-        return pid
-    from ftaic.robots import robot_from_section
-    from ftaic.robots.planar2dof import PLANAR_PID
-
-    if section.model in ("planar2dof", "heavy"):
-        defaults: dict[str, Any] = PLANAR_PID
-    else:
-        arm = robot if robot is not None else robot_from_section(section)
-        defaults = model_pid(arm, np.asarray(section.q0), section.gravity_compensation)
-    return {**pid, **{k: defaults[k] for k in missing}}
-
-
 def task_gp_box(q0: list[float], targets: list[list[float]], limits: tuple[np.ndarray, np.ndarray]
                 ) -> tuple[tuple[float, ...], tuple[float, ...]]:  # fmt: skip
     """The default GP box of a URDF arm: the range of q0 and the targets, ± GP_BOX_MARGIN,

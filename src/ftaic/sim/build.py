@@ -107,7 +107,7 @@ def build_camera_model(s: Scenario, robot: Robot) -> CameraModel | None:
 def pid_gains(s: Scenario, robot: Robot) -> dict[str, Any]:
     """``[controller.pid]``'s gains, each one left out taken from the robot: the planar
     arms' tuning, a Pinocchio arm's critically damped PD (docs/urdf.md#defaults)."""
-    from ftaic.robots.urdf import pid_with_defaults
+    from ftaic.robots import pid_with_defaults
 
     pid = s.controller.pid
     given = {k: getattr(pid, k) for k in ("kp", "kd", "ki", "i_max")}
