@@ -5,7 +5,7 @@ the camera: the end effector's position, distorted, at the scenario's frame rate
 torque, step MuJoCo, and react to a diagnosis. At 1 s the encoder of joint 2 freezes; the
 detector isolates it and the controller drops its precision; the script reports it.
 
-    FTAIC_CACHE_DIR=/work/cache python examples/mujoco_step_loop.py --seconds 2
+    .venv/bin/python examples/mujoco_step_loop.py --seconds 2
 """
 
 from __future__ import annotations
