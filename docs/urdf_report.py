@@ -2,8 +2,12 @@
 
 Needs the extra ftaic[panda]. Prints one JSON line per scenario of each arm over 20 seeds
 (detection, isolation, false-alarm runs, belief RMSE, |e_ss|), then the xArm7's |e_ss| with
-the default PD's K_d not lowered by the joints' own damping. About 6 min per arm on 2 cores
-from an empty cache (one calibration per arm, shared by its three scenarios).
+the default PD's K_d not lowered by the joints' own damping (parts ``ur5 xarm7``; about 6 min
+per arm on 2 cores from an empty cache, one calibration per arm shared by its three
+scenarios); the Panda's scenarios on MuJoCo with its model exact and ±10 % off
+(``model_error``), the URDF arms on MuJoCo (``mujoco_arms``), and the UR5 on MuJoCo with the
+semi-implicit integrator on both sides (``integrators``, a calibration of its own), all
+through the step API with the internal plant's calibration (a few minutes each).
 """
 
 from __future__ import annotations
@@ -65,13 +69,79 @@ def undamped_rule_e_ss(arm: str = "xarm7") -> dict:
     return out
 
 
-def main(arms: list[str]) -> None:
+def step_loop_row(s, error: float, recovery: str | None = None) -> dict:  # noqa: ANN001
+    """20 seeds of ``s`` on MuJoCo with every link's mass and inertia and every joint's
+    damping off by ``error`` (``[plant.model_error]``), driven by the step API whose
+    detector is calibrated on the internal plant (the controller's model), as a detector
+    calibrated in simulation meets the real arm."""
+    from ftaic.control import UAICStepper
+    from ftaic.diagnosis.evaluation import isolation_correct
+    from ftaic.plants.mujoco_plant import MujocoPlant
+    from ftaic.sim.mujoco_loop import step_loop
+    from ftaic.vocabulary import SENSORS, WHOLE_SENSOR
+
+    if recovery is not None:
+        s = s.updated({"fdi": {"recovery": recovery}})
+    ctrl = UAICStepper.from_scenario(s)
+    on = s.updated({"plant": {"engine": "mujoco", "model_error": {
+        "mass": error, "inertia": error, "damping": error}}})  # fmt: skip
+    plant = MujocoPlant.for_scenario(on, robot_from_section(on.robot))
+    fault = s.faults[0] if s.faults else None
+    k0 = s.step_of(fault.t_start) if fault else s.n_steps
+    dt, row = s.simulation.dt, {"scenario": s.name, "model_error": error,
+                                "recovery": s.fdi.recovery}  # fmt: skip
+    runs = [step_loop(on, ctrl, plant, seed, diagnose_every_step=True) for seed in SEEDS]
+    row["false_alarm_runs"] = sum(bool(r.alarm[:k0].any()) for r in runs)
+    row["false_isolation_runs"] = sum(any(k < k0 for k, _, _ in r.isolations) for r in runs)
+    ends = [s.step_of(t.t) for t in s.targets[1:]] + [s.n_steps]
+    window = int(round(1.0 / dt))  # |e_ss|: the mean of goal − q over each goal's last 1 s
+    row["e_ss_max"] = max(float(np.abs((r.goal[e - window:e] - r.q[e - window:e]).mean(0)).max())
+                          for r in runs for e in ends)  # fmt: skip
+    if fault is None:
+        return row
+    channels = fault.channels if fault.channels is not None else list(range(3))
+    right = 0
+    for r in runs:
+        after = [(k, sensor, ch) for k, sensor, ch in r.isolations if k >= k0]
+        if r.alarm[k0:].any() and after:
+            sensor, ch = after[0][1], after[0][2]
+            right += isolation_correct(fault.sensor, list(channels), len(s.robot.q0),
+                                       SENSORS.index(sensor), WHOLE_SENSOR if ch is None else ch)
+    rmse = [float(np.sqrt(((r.mu_q[k0:] - r.q[k0:]) ** 2).mean(0)).max()) for r in runs]
+    return row | {"detected": sum(bool(r.alarm[k0:].any()) for r in runs),
+                  "isolated_right": int(right), "belief_rmse_max": max(rmse)}  # fmt: skip
+
+
+def panda_model_error() -> None:
+    """The Panda's three scenarios on MuJoCo, exact model and ±10 % (issue #15 item 3)."""
+    for which in ("healthy", "encoder_fault", "camera_fault"):
+        s = load_scenario(ROOT / "scenarios" / f"panda_{which}.toml")
+        for error, recovery in ((0.0, None), (0.1, None), (0.1, "none")):
+            print(json.dumps(step_loop_row(s, error, recovery)), flush=True)
+
+
+def main(parts: list[str]) -> None:
     warnings.filterwarnings("ignore")
-    for arm in arms:
+    for arm in [p for p in parts if p in ("ur5", "xarm7")]:
         for which in ("healthy", "encoder_fault", "camera_fault"):
             print(json.dumps(scenario_row(arm, which)), flush=True)
-    print(json.dumps(undamped_rule_e_ss()), flush=True)
+    if "ur5" in parts or "xarm7" in parts:
+        print(json.dumps(undamped_rule_e_ss()), flush=True)
+    if "model_error" in parts:
+        panda_model_error()
+    if "integrators" in parts:  # the UR5 with MuJoCo's integrator on the controller's side too
+        for which in ("healthy", "encoder_fault"):
+            s = load_scenario(ROOT / "scenarios" / f"ur5_{which}.toml").updated(
+                {"simulation": {"integrator": "semi_implicit"}})  # fmt: skip
+            for error in (0.0, 0.1):
+                print(json.dumps(step_loop_row(s, error)), flush=True)
+    if "mujoco_arms" in parts:  # the URDF arms on MuJoCo, their model exact and ±10 % off
+        for arm in ("ur5", "xarm7"):
+            for which in ("healthy", "encoder_fault", "camera_fault"):
+                s = load_scenario(ROOT / "scenarios" / f"{arm}_{which}.toml")
+                for error in (0.0, 0.1):
+                    print(json.dumps(step_loop_row(s, error)), flush=True)
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:] or ["ur5", "xarm7"])
+    main(sys.argv[1:] or ["ur5", "xarm7", "model_error", "mujoco_arms", "integrators"])

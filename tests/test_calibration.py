@@ -55,9 +55,11 @@ OTHER_VALUES: dict[str, Any] = {
     "controller.pid.i_max": [0.3, 0.2],
 }
 #: a URDF arm's fields: a planar base takes none of them (test_the_key_changes_with_a_urdf_field;
-#: plant.engine = "mujoco" needs a URDF arm: tests/test_mujoco_plant.py keys it)
+#: plant.engine = "mujoco" and its model error need a URDF arm: tests/test_mujoco_plant.py
+#: keys them)
 URDF_LEAVES = ("robot.urdf", "robot.end_effector", "robot.locked_joints", "robot.armature",
-               "plant.engine")  # fmt: skip
+               "plant.engine", "plant.model_error.mass", "plant.model_error.inertia",
+               "plant.model_error.damping", "plant.model_error.seed")  # fmt: skip
 
 
 def base_scenario(**changes: Any) -> Scenario:

@@ -246,3 +246,42 @@ def test_meshes_mujoco_cannot_read_become_siblings_or_are_dropped(tmp_path):
     assert str(tmp_path / "b.stl") in converted and "<visual" not in converted
     model = mujoco.MjModel.from_xml_string(converted)
     assert model.nv == 5  # wrist_3 fixed
+
+
+def test_a_model_error_moves_each_parameter_by_exactly_its_fraction():
+    """[plant.model_error] (issue #15 item 3): masses, principal inertias and damping times
+    1 ± the fraction, the signs seeded; zero error is the model itself, bit for bit."""
+    s = one_second("xarm7", engine="mujoco")  # the xArm7's URDF has damping on every joint
+    robot, exact = mujoco_of(s)
+    same = plant_for(s, robot)
+    assert np.array_equal(same.model.body_mass, exact.model.body_mass)
+    assert np.array_equal(same.model.body_inertia, exact.model.body_inertia)
+    error = {"mass": 0.1, "inertia": 0.05, "damping": 0.2, "seed": 3}
+    off = plant_for(s.updated({"plant": {"model_error": error}}), robot)
+    links = exact.model.body_mass > 0
+    for name, fraction in (("body_mass", 0.1), ("body_inertia", 0.05)):
+        ratio = getattr(off.model, name)[links] / getattr(exact.model, name)[links]
+        assert np.allclose(np.abs(ratio - 1.0), fraction, rtol=0, atol=1e-12), name
+        assert (ratio > 1).any() and (ratio < 1).any(), name  # signs drawn, not all one way
+    d = off.model.dof_damping[off.dof] / exact.model.dof_damping[exact.dof]
+    assert np.allclose(np.abs(d - 1.0), 0.2, rtol=0, atol=1e-12)
+    again = plant_for(s.updated({"plant": {"model_error": error}}), robot)
+    assert np.array_equal(again.model.body_mass, off.model.body_mass)  # seeded
+    other = plant_for(s.updated({"plant": {"model_error": error | {"seed": 4}}}), robot)
+    assert not np.array_equal(other.model.body_mass, off.model.body_mass)
+
+
+def test_the_model_error_is_in_the_calibration_key():
+    s = one_second("ur5", engine="mujoco").updated({"fdi": {"enabled": True}})
+    keys = {calibration_key(s.updated({"plant": {"model_error": e}}))
+            for e in ({}, {"mass": 0.1}, {"inertia": 0.1}, {"damping": 0.1},
+                      {"mass": 0.1, "seed": 1})}  # fmt: skip
+    assert len(keys) == 5
+
+
+def test_a_model_error_on_the_internal_plant_is_one_line():
+    s = one_second("ur5")
+    with pytest.raises(ConfigError) as info:
+        s.updated({"plant": {"model_error": {"mass": 0.1}}})
+    message = str(info.value)
+    assert "plant.model_error.mass" in message and "mujoco" in message and "\n" not in message

@@ -17,8 +17,8 @@ from ftaic.fast import ukf as uk
 from ftaic.fast.layouts import UKFModel
 from ftaic.fast.workspace import ukf_work
 from ftaic.robots.integrators import euler_step
-from ftaic.robots.planar2dof import Planar2DOF
-from ftaic.scenario import PID, Camera, Encoder, RobotSection, Simulation, Velocity
+from ftaic.robots.planar2dof import PLANAR_PID, Planar2DOF
+from ftaic.scenario import Camera, Encoder, RobotSection, Simulation, Velocity
 from ftaic.sensors.camera import DistortedCamera
 
 DT = Simulation().dt
@@ -44,7 +44,7 @@ def simulate(robot, camera, steps: int, seed: int, bias_from: int | None = None)
     from step ``bias_from`` on the camera reads +0.04 m on both coordinates.
     """
     rng = np.random.default_rng(seed)
-    kp, kd = np.asarray(PID().kp), np.asarray(PID().kd)
+    kp, kd = np.asarray(PLANAR_PID["kp"]), np.asarray(PLANAR_PID["kd"])  # the planar tuning
     q, dq = np.asarray(RobotSection().q0), np.asarray(RobotSection().dq0)
     x0 = np.concatenate([q, dq])
     us, ys = np.empty((steps, 2)), np.empty((steps, 6))

@@ -52,6 +52,12 @@ def _check_plant(s: Scenario, source: str) -> None:
         _fail(source, "plant.engine", s.plant.engine,
               f"MuJoCo needs a URDF arm, not robot.model = {s.robot.model!r}: set robot.model "
               "= 'panda' or 'urdf', or plant.engine = 'internal'")  # fmt: skip
+    error = s.plant.model_error
+    for name in ("mass", "inertia", "damping"):
+        if getattr(error, name) > 0 and s.plant.engine != "mujoco":
+            _fail(source, f"plant.model_error.{name}", getattr(error, name),
+                  "expected 0 with plant.engine = 'internal' (the internal plant is the "
+                  "controller's own model): set plant.engine = 'mujoco'")  # fmt: skip
 
 
 URDF_FIELDS = ("urdf", "end_effector", "locked_joints", "armature")

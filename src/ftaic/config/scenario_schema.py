@@ -78,6 +78,24 @@ class Simulation(Section):
     )
 
 
+_Fraction = Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)]
+
+
+class ModelError(Section):
+    """``[plant.model_error]``: the true arm off the controller's model, as a real robot is
+    (docs/urdf.md#model-error): each link's mass, each link's principal inertias and each
+    joint's damping times 1 ± the fraction, the signs drawn with ``seed``. MuJoCo plant only."""
+
+    mass: _Fraction = Field(default=0.0, description="fraction off each link's mass (0.1: ±10 %)")
+    inertia: _Fraction = Field(
+        default=0.0, description="fraction off each link's principal inertias"
+    )
+    damping: _Fraction = Field(default=0.0, description="fraction off each joint's damping")
+    seed: Annotated[int, Field(ge=0)] = Field(
+        default=0, description="seed of the signs (one perturbed arm per seed)"
+    )
+
+
 class Plant(Section):
     """``[plant]``: what steps the true arm; the controller keeps its own model (docs/urdf.md#mujoco-as-the-plant)."""
 
@@ -85,6 +103,9 @@ class Plant(Section):
         default="internal",
         description="internal (the robot model and simulation.integrator) or mujoco (the "
         "URDF compiled by MuJoCo, its Euler or RK4; needs robot.model panda or urdf)",
+    )
+    model_error: ModelError = Field(
+        default_factory=ModelError, description="the true arm's parameters off the model's"
     )
 
 

@@ -44,5 +44,5 @@ def plant_for(scenario: Scenario, robot: Robot) -> Plant:
     if scenario.plant.engine == "mujoco":
         from ftaic.plants.mujoco_plant import MujocoPlant
 
-        return MujocoPlant.for_robot(robot, scenario.simulation.dt, scenario.simulation.integrator)
+        return MujocoPlant.for_scenario(scenario, robot)
     return InternalPlant(robot, get_integrator(scenario.simulation.integrator))

@@ -123,6 +123,20 @@ def configured(model: Any, dt: float, integrator: str, gravity: Array) -> Any:  
     return model
 
 
+def model_error_into(model: Any, dof: np.ndarray, mass: float, inertia: float, damping: float,
+                     seed: int) -> None:  # noqa: ANN401  # fmt: skip
+    """The true arm off the controller's model ([plant.model_error]): every moving link's mass
+    m_b ← m_b (1 + s_b·mass), its principal inertias I_b ← I_b (1 + s'_b·inertia), each
+    joint's damping d_j ← d_j (1 + s''_j·damping), the signs s = ±1 drawn from ``seed``: each
+    parameter off by exactly its fraction (a zero damping stays zero)."""
+    rng = np.random.default_rng(seed)
+    links = np.flatnonzero(model.body_mass > 0)
+    signs = rng.choice([-1.0, 1.0], size=(3, max(len(links), len(dof))))
+    model.body_mass[links] *= 1.0 + mass * signs[0, : len(links)]
+    model.body_inertia[links] *= (1.0 + inertia * signs[1, : len(links)])[:, None]
+    model.dof_damping[dof] *= 1.0 + damping * signs[2, : len(dof)]
+
+
 @dataclass(eq=False)
 class MujocoPlant:
     """A URDF arm stepped by MuJoCo; q and q̇ in the controller's (Pinocchio's) joint order.
@@ -148,6 +162,16 @@ class MujocoPlant:
         self._end = mj.mj_step2 if euler else mj.mj_step
         identity = np.array_equal(self.qpos, np.arange(self.model.nq))
         self._in_order = identity and np.array_equal(self.dof, np.arange(self.model.nv))
+
+    @classmethod
+    def for_scenario(cls, scenario: Any, robot: Robot) -> MujocoPlant:  # noqa: ANN401
+        """The plant of a scenario (its dt, integrator and ``[plant.model_error]``) for the
+        controller's ``robot``."""
+        sim, error = scenario.simulation, scenario.plant.model_error
+        plant = cls.for_robot(robot, sim.dt, sim.integrator)
+        model_error_into(plant.model, plant.dof, error.mass, error.inertia, error.damping,
+                         error.seed)  # fmt: skip
+        return plant
 
     @classmethod
     def for_robot(cls, robot: Robot, dt: float, integrator: str = "semi_implicit") -> MujocoPlant:

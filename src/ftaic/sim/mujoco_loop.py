@@ -96,19 +96,25 @@ class StepLoopRun:
     #: (step, sensor, channel) of each isolation the stepper reported
     isolations: tuple[tuple[int, str, int | None], ...]
     wall_time_s: float
+    #: with ``diagnose_every_step``: the detector's alarm (K,) and the belief μ_q (K, n)
+    alarm: np.ndarray | None = None
+    mu_q: np.ndarray | None = None
 
 
-def step_loop(s: Scenario, ctrl: UAICStepper, plant: MujocoPlant, seed: int | None = None
-              ) -> StepLoopRun:  # fmt: skip
+def step_loop(s: Scenario, ctrl: UAICStepper, plant: MujocoPlant, seed: int | None = None,
+              diagnose_every_step: bool = False) -> StepLoopRun:  # fmt: skip
     """Run scenario ``s`` (its targets, faults, disturbances, sensors; seed: its own) with the
-    controller ``ctrl`` on ``plant``, one step at a time; returns the record."""
+    controller ``ctrl`` on ``plant``, one step at a time; returns the record.
+    ``diagnose_every_step`` also records each step's alarm and belief (slower: the
+    diagnosis is built at every step)."""
     suite, goals, blocked = schedule(s, robot_from_section(s.robot))
     K, n, delay = s.n_steps, suite.robot.n, s.simulation.control_delay_steps
     sensors = StepSensors(suite, s.simulation.seed if seed is None else seed, K)
     q, dq = np.asarray(s.robot.q0, dtype=float), np.asarray(s.robot.dq0, dtype=float)
     precision = ctrl.precision.copy()  # recovery zeroes channels: restored after the run
     ctrl.reset(q, dq)
-    out = {name: np.empty((K, n)) for name in ("q", "dq", "u")}
+    out = {name: np.empty((K, n)) for name in ("q", "dq", "u", "mu_q")}
+    alarm = np.zeros(K, dtype=bool)
     isolations: list[tuple[int, str, int | None]] = []
     seen = 0  # isolations reported
     commands = [np.zeros(n)] * delay  # u_{k-d}, ..., u_{k-1}: the torques still to apply
@@ -119,6 +125,9 @@ def step_loop(s: Scenario, ctrl: UAICStepper, plant: MujocoPlant, seed: int | No
             commands.append(ctrl.step(y, goals[k]))
             u = commands.pop(0)  # u_{k-d}: the torque the plant gets this step
             out["q"][k], out["dq"][k], out["u"][k] = q, dq, u
+            if diagnose_every_step:
+                diagnosis, out["mu_q"][k] = ctrl.diagnosis, ctrl.mu[:n]
+                alarm[k] = diagnosis is not None and diagnosis.alarm
             if ctrl.isolation_count > seen:  # the diagnosis only when it says more
                 seen, diagnosis = ctrl.isolation_count, ctrl.diagnosis
                 if diagnosis is not None and diagnosis.isolated is not None:
@@ -131,4 +140,5 @@ def step_loop(s: Scenario, ctrl: UAICStepper, plant: MujocoPlant, seed: int | No
     finally:
         ctrl.precision = precision
     t = np.arange(K) * s.simulation.dt
-    return StepLoopRun(t, out["q"], out["dq"], out["u"], goals, tuple(isolations), wall)
+    kept = (alarm, out["mu_q"]) if diagnose_every_step else (None, None)
+    return StepLoopRun(t, out["q"], out["dq"], out["u"], goals, tuple(isolations), wall, *kept)
