@@ -21,7 +21,6 @@ MuJoCo's RK4. MuJoCo has no explicit Euler: ``"euler"`` runs its (semi-implicit)
 
 from __future__ import annotations
 
-import sys
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +30,7 @@ import numpy as np
 
 from ftaic.errors import ConfigError
 from ftaic.robots.base import Array, Robot
+from ftaic.robots.pinocchio_robot import cmeel_share_dirs
 
 #: mesh formats MuJoCo reads
 MESH_FORMATS = (".stl", ".obj", ".msh")
@@ -45,22 +45,12 @@ def _mujoco() -> Any:
     return mujoco
 
 
-def _share_dirs() -> list[Path]:
-    """The ``share`` folders of installed cmeel packages (example-robot-data's meshes)."""
-    out = []
-    for base in map(Path, sys.path):
-        for prefix in (base / "cmeel.prefix", base.parent.parent.parent / "cmeel.prefix"):
-            if (prefix / "share").is_dir() and prefix / "share" not in out:
-                out.append(prefix / "share")
-    return out
-
-
 def mesh_file(uri: str, urdf: Path) -> Path | None:
     """The file of a URDF mesh ``filename``: ``package://pkg/rest`` in a share folder or in
     a folder ``pkg`` above the URDF; a plain path from the URDF's folder. None if missing."""
     if uri.startswith("package://"):
         package, _, rest = uri[len("package://") :].partition("/")
-        roots = [share / package for share in _share_dirs()]
+        roots = [share / package for share in cmeel_share_dirs()]
         roots += [parent for parent in urdf.parents if parent.name == package]
         candidates = [root / rest for root in roots]
     else:

@@ -10,6 +10,7 @@ the world-aligned frame. Methods take a leading batch axis like the closed-form 
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -45,15 +46,24 @@ def parsed_model(pin: Any, path: Path) -> Any:
     return model
 
 
-def panda_urdf() -> Path:
-    """The Panda URDF shipped by example-robot-data (found in its cmeel prefix)."""
-    import sys
-
+def cmeel_share_dirs() -> list[Path]:
+    """The ``share`` folders of installed cmeel packages (example-robot-data's URDFs and
+    meshes), in ``sys.path`` order, each once: ``cmeel.prefix`` in a path entry or three
+    levels above it (a ``lib/pythonX.Y/site-packages`` entry of the prefix)."""
+    out: list[Path] = []
     for base in map(Path, sys.path):
         for prefix in (base / "cmeel.prefix", base.parent.parent.parent / "cmeel.prefix"):
-            path = prefix / "share/example-robot-data/robots/panda_description/urdf/panda.urdf"
-            if path.exists():
-                return path
+            if (prefix / "share").is_dir() and prefix / "share" not in out:
+                out.append(prefix / "share")
+    return out
+
+
+def panda_urdf() -> Path:
+    """The Panda URDF shipped by example-robot-data (found in its cmeel prefix)."""
+    for share in cmeel_share_dirs():
+        path = share / "example-robot-data/robots/panda_description/urdf/panda.urdf"
+        if path.exists():
+            return path
     raise ConfigError(f"robot.model: the Panda URDF of example-robot-data is missing; {EXTRA_HINT}")
 
 

@@ -12,7 +12,6 @@ closed loop M s³ + K_d s² + K_p s + K_i stable (Routh: K_d K_p > M K_i, i.e. �
 from __future__ import annotations
 
 import hashlib
-import sys
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from ftaic.errors import ConfigError
+from ftaic.robots.pinocchio_robot import cmeel_share_dirs
 
 #: the closed-loop bandwidth of the default PD (rad/s), as the Panda preset's gains
 PD_BANDWIDTH = 8.0
@@ -31,11 +31,10 @@ DEFAULT_I_MAX = 0.2
 
 def example_robot_data_dir() -> Path | None:
     """``share/example-robot-data/robots`` of the installed example-robot-data (cmeel prefix)."""
-    for base in map(Path, sys.path):
-        for prefix in (base / "cmeel.prefix", base.parent.parent.parent / "cmeel.prefix"):
-            path = prefix / "share/example-robot-data/robots"
-            if path.is_dir():
-                return path
+    for share in cmeel_share_dirs():
+        path = share / "example-robot-data/robots"
+        if path.is_dir():
+            return path
     return None
 
 
