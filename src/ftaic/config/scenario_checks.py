@@ -60,6 +60,8 @@ def _check_plant(s: Scenario, source: str) -> None:
                   "controller's own model): set plant.engine = 'mujoco'")  # fmt: skip
 
 
+#: the ``[robot]`` fields only a URDF arm takes (a preset leaves them unset, and its
+#: calibration key leaves them out: :func:`ftaic.diagnosis.calibration.calibration_key`)
 URDF_FIELDS = ("urdf", "end_effector", "locked_joints", "armature")
 
 

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ftaic.config.scenario_checks import URDF_FIELDS
 from ftaic.diagnosis.disturbance import DisturbanceCalibration, channel_count
 from ftaic.diagnosis.fdi import Calibration
 from ftaic.diagnosis.moments import ResidualMoments
@@ -119,7 +120,7 @@ def calibration_key(s: Scenario) -> str:
 
         data["robot"]["urdf_content"] = urdf_digest(find_urdf(s.robot.urdf or ""))
     else:  # a preset's key as before the URDF fields existed: its caches stay valid
-        for name in ("urdf", "end_effector", "locked_joints", "armature"):
+        for name in URDF_FIELDS:
             data["robot"].pop(name)
     if s.plant.engine == "internal":  # the key as before [plant] existed: caches stay valid
         data.pop("plant")
