@@ -108,7 +108,7 @@ def trial_scenario(campaign: Campaign, variant: Variant | str, trial: Trial) -> 
     """The concrete, validated scenario of a variant on a trial."""
     name = variant if isinstance(variant, str) else variant.name
     data = _deep_merge(campaign.variant_data(name), trial.overrides())
-    _pin_urdf_gp_box(campaign, data)
+    _pin_urdf_gp_box(campaign, name, data)
     data["name"] = f"{campaign.name}-{name}-{trial.label}"
     what = "healthy" if trial.fault is None else f"{trial.fault['sensor']} {trial.fault['kind']}"
     data["description"] = f"campaign {campaign.name}, variant {name}, {trial.label} ({what})"
@@ -236,15 +236,19 @@ def _draw_fault(
     return fault, moving
 
 
-def _pin_urdf_gp_box(campaign: Campaign, data: dict) -> None:
+def _pin_urdf_gp_box(campaign: Campaign, variant: str, data: dict) -> None:
     """A URDF arm's default GP box spans the run's goals (docs/urdf.md#defaults); in a
-    campaign it spans the goals' box instead, so that every trial shares one GP."""
-    robot, camera = data["robot"], data["sensors"]["camera"]
-    if robot["model"] != "urdf" or camera.get("gp_box_joints") is not None:
+    campaign it spans the goals' box instead, so that every trial shares one GP. The box is
+    :func:`ftaic.sim.build.gp_box` of the variant's scenario (the trial's differs only in
+    what the box does not read), within the joint limits of the arm the run builds."""
+    s = campaign.variant_scenario(variant)
+    if s.robot.model != "urdf" or s.sensors.camera.gp_box_joints is not None:
         return
-    from ftaic.robots.urdf import task_gp_box, urdf_position_limits
+    from ftaic.robots import robot_from_section
+    from ftaic.sim.build import gp_box
 
-    limits = urdf_position_limits(robot["urdf"], tuple(robot["locked_joints"]))
     goals = [list(campaign.targets.low), list(campaign.targets.high)]
-    low, high = task_gp_box(robot["q0"], goals, limits)
-    camera["gp_box_joints"] = [[lo, hi] for lo, hi in zip(low, high, strict=True)]
+    low, high = gp_box(s, robot_from_section(s.robot), goals)
+    data["sensors"]["camera"]["gp_box_joints"] = [
+        [lo, hi] for lo, hi in zip(low, high, strict=True)
+    ]

@@ -91,14 +91,6 @@ def urdf_joint_count(urdf: str, locked: tuple[str, ...]) -> int:
     return int(model.nv) - sum(model.joints[model.getJointId(n)].nv for n in locked)
 
 
-def urdf_position_limits(urdf: str, locked: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
-    """The joint limits of the joints left once ``locked`` are fixed."""
-    model = _parsed_file(urdf)
-    keep = [i for i in range(1, model.njoints) if model.names[i] not in locked]
-    idx = [model.joints[i].idx_q + k for i in keep for k in range(model.joints[i].nq)]
-    return np.array(model.lowerPositionLimit)[idx], np.array(model.upperPositionLimit)[idx]
-
-
 def critically_damped_pd(mass_diagonal: np.ndarray, bandwidth: float = PD_BANDWIDTH
                          ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """K_p = ω² M_ii, K_d = 2 ω M_ii: each joint a critically damped second order at ω."""

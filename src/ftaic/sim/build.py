@@ -114,13 +114,18 @@ def pid_gains(s: Scenario, robot: Robot) -> dict[str, Any]:
     return pid_with_defaults(given, s.robot, robot)
 
 
-def gp_box(s: Scenario, robot: Robot) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    """The GP's training box: the scenario's, or a URDF arm's task box (docs/urdf.md#defaults)."""
+def gp_box(
+    s: Scenario, robot: Robot, goals: list[list[float]] | None = None
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The GP's training box: the scenario's, or a URDF arm's task box (docs/urdf.md#defaults)
+    over q0 and ``goals`` (default the scenario's targets; a campaign gives its goals' box)
+    within the robot's joint limits."""
     from ftaic.robots.urdf import task_gp_box
 
     if s.robot.model == "urdf" and s.sensors.camera.gp_box_joints is None:
         limits = robot.position_limits  # type: ignore[attr-defined]
-        return task_gp_box(s.robot.q0, [t.q for t in s.targets], limits)
+        goals = [t.q for t in s.targets] if goals is None else goals
+        return task_gp_box(s.robot.q0, goals, limits)
     return scenario_gp_box(s)
 
 
