@@ -3,8 +3,8 @@
     .venv/bin/python examples/urdf_arm.py [--urdf FILE] [--end-effector FRAME] [--seconds S]
 
 Without --urdf it copies example-robot-data's UR5 next to a scenario written to a temporary
-folder, as your own file would sit beside your scenario. Prints the tracking error per joint
-at the end of each goal's segment and the PID the arm got by default.
+folder (removed at the end), as your own file would sit beside your scenario. Prints the
+tracking error per joint at the end of each goal's segment and the PID the arm got by default.
 """
 
 from __future__ import annotations
@@ -58,16 +58,17 @@ def main() -> None:
     parser.add_argument("--end-effector", default="tool0")
     parser.add_argument("--seconds", type=float, default=4.0)
     args = parser.parse_args()
-    folder = Path(tempfile.mkdtemp(prefix="ftaic_urdf_"))
-    shutil.copy(args.urdf or find_urdf("ur5_robot"), folder / "my_arm.urdf")
-    text = SCENARIO.format(urdf="my_arm.urdf", frame=args.end_effector, seconds=args.seconds,
-                           half=args.seconds / 2)
-    (folder / "my_arm.toml").write_text(text)
-    scenario = load_scenario(folder / "my_arm.toml")
-    print("urdf:", scenario.robot.urdf)
-    gains = pid_gains(scenario, robot_from_section(scenario.robot))
-    print("default K_p:", np.round(gains["kp"], 1), " K_d:", np.round(gains["kd"], 2))
-    result = simulate(scenario)
+    with tempfile.TemporaryDirectory(prefix="ftaic_urdf_") as tmp:  # removed when done
+        folder = Path(tmp)
+        shutil.copy(args.urdf or find_urdf("ur5_robot"), folder / "my_arm.urdf")
+        text = SCENARIO.format(urdf="my_arm.urdf", frame=args.end_effector,
+                               seconds=args.seconds, half=args.seconds / 2)
+        (folder / "my_arm.toml").write_text(text)
+        scenario = load_scenario(folder / "my_arm.toml")
+        print("urdf:", scenario.robot.urdf)
+        gains = pid_gains(scenario, robot_from_section(scenario.robot))
+        print("default K_p:", np.round(gains["kp"], 1), " K_d:", np.round(gains["kd"], 2))
+        result = simulate(scenario)  # the arm is built from the file: inside the folder's life
     for t_end in (args.seconds / 2, args.seconds):
         k = int(round(t_end / scenario.simulation.dt)) - 1
         error = result.goal[k] - result.q[k]  # a single run: arrays (steps, joints)
