@@ -6,8 +6,9 @@ the default PD's K_d not lowered by the joints' own damping (parts ``ur5 xarm7``
 per arm on 2 cores from an empty cache, one calibration per arm shared by its three
 scenarios); the Panda's scenarios on MuJoCo with its model exact and ±10 % off
 (``model_error``), the URDF arms on MuJoCo (``mujoco_arms``), and the UR5 on MuJoCo with the
-semi-implicit integrator on both sides (``integrators``, a calibration of its own), all
-through the step API with the internal plant's calibration (a few minutes each).
+authors' explicit Euler on the controller's side (``integrators``), all through the step API with
+the internal plant's calibration (a few minutes each), and the UR5 running into an obstacle
+on MuJoCo (``obstacles``, about 2 min).
 """
 
 from __future__ import annotations
@@ -120,6 +121,31 @@ def panda_model_error() -> None:
             print(json.dumps(step_loop_row(s, error, recovery)), flush=True)
 
 
+def obstacle_row(name: str = "ur5_obstacle") -> dict:
+    """20 seeds of the UR5 running into its sphere on MuJoCo (issue #15 item 4): runs that
+    report a disturbance within 50 ms of the first contact, runs that isolate a sensor, the
+    delay from contact to report, the largest contact force, |goal − q| at the end."""
+    from ftaic.control import UAICStepper
+    from ftaic.plants.mujoco_plant import MujocoPlant
+    from ftaic.sim.mujoco_loop import step_loop
+
+    s = load_scenario(ROOT / "scenarios" / f"{name}.toml")
+    ctrl = UAICStepper.from_scenario(s)  # plant.calibrate_on = "model"
+    plant = MujocoPlant.for_scenario(s, robot_from_section(s.robot))
+    runs = [step_loop(s, ctrl, plant, seed, diagnose_every_step=True) for seed in SEEDS]
+    onsets = [int(np.flatnonzero(r.contact_force > 0)[0]) for r in runs]
+    firsts = [np.flatnonzero(r.disturbance)[:1] for r in runs]
+    delays = [int(f[0]) - k for f, k in zip(firsts, onsets, strict=True) if f.size]
+    dt = s.simulation.dt
+    return {"scenario": name, "contact_onset_s": [min(onsets) * dt, max(onsets) * dt],
+            "disturbance_within_50ms": sum(0 <= d <= 50 for d in delays),
+            "delay_median_s": float(np.median(delays)) * dt if delays else None,
+            "sensor_isolation_runs": sum(bool(r.isolations) for r in runs),
+            "alarm_before_contact_runs": sum(bool(r.alarm[:k].any()) for r, k in zip(runs, onsets, strict=True)),
+            "contact_force_max_n": max(float(r.contact_force.max()) for r in runs),
+            "end_error_max_rad": max(float(np.abs(r.goal[-1] - r.q[-1]).max()) for r in runs)}  # fmt: skip
+
+
 def main(parts: list[str]) -> None:
     warnings.filterwarnings("ignore")
     for arm in [p for p in parts if p in ("ur5", "xarm7")]:
@@ -129,12 +155,11 @@ def main(parts: list[str]) -> None:
         print(json.dumps(undamped_rule_e_ss()), flush=True)
     if "model_error" in parts:
         panda_model_error()
-    if "integrators" in parts:  # the UR5 with MuJoCo's integrator on the controller's side too
+    if "integrators" in parts:  # the UR5 as first shipped: explicit Euler on the controller's side
         for which in ("healthy", "encoder_fault"):
             s = load_scenario(ROOT / "scenarios" / f"ur5_{which}.toml").updated(
-                {"simulation": {"integrator": "semi_implicit"}})  # fmt: skip
-            for error in (0.0, 0.1):
-                print(json.dumps(step_loop_row(s, error)), flush=True)
+                {"simulation": {"integrator": "euler"}})  # fmt: skip
+            print(json.dumps(step_loop_row(s, 0.0) | {"integrator": "euler"}), flush=True)
     if "mujoco_arms" in parts:  # the URDF arms on MuJoCo, their model exact and ±10 % off
         for arm in ("ur5", "xarm7"):
             for which in ("healthy", "encoder_fault", "camera_fault"):
@@ -143,5 +168,9 @@ def main(parts: list[str]) -> None:
                     print(json.dumps(step_loop_row(s, error)), flush=True)
 
 
+    if "obstacles" in parts:
+        print(json.dumps(obstacle_row()), flush=True)
+
+
 if __name__ == "__main__":
-    main(sys.argv[1:] or ["ur5", "xarm7", "model_error", "mujoco_arms", "integrators"])
+    main(sys.argv[1:] or ["ur5", "xarm7", "model_error", "mujoco_arms", "integrators", "obstacles"])

@@ -55,11 +55,12 @@ OTHER_VALUES: dict[str, Any] = {
     "controller.pid.i_max": [0.3, 0.2],
 }
 #: a URDF arm's fields: a planar base takes none of them (test_the_key_changes_with_a_urdf_field;
-#: plant.engine = "mujoco" and its model error need a URDF arm: tests/test_mujoco_plant.py
-#: keys them)
+#: plant.engine = "mujoco", its model error and obstacles need a URDF arm: tests/test_mujoco_plant.py
+#: and tests/test_obstacles.py key them)
 URDF_LEAVES = ("robot.urdf", "robot.end_effector", "robot.locked_joints", "robot.armature",
                "plant.engine", "plant.model_error.mass", "plant.model_error.inertia",
-               "plant.model_error.damping", "plant.model_error.seed")  # fmt: skip
+               "plant.model_error.damping", "plant.model_error.seed", "plant.calibrate_on",
+               "obstacles")  # fmt: skip
 
 
 def base_scenario(**changes: Any) -> Scenario:

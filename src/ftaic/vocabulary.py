@@ -47,6 +47,10 @@ VisualPrediction = Literal["controller", "dynamics"]
 DisturbanceKind = Literal["block"]
 #: plant.engine: what steps the true arm, the internal model or MuJoCo (docs/urdf.md#mujoco-as-the-plant)
 PlantEngine = Literal["internal", "mujoco"]
+#: obstacles[].shape: a fixed body of MuJoCo's scene (docs/urdf.md#obstacles)
+ObstacleShape = Literal["box", "sphere"]
+#: plant.calibrate_on: the detector's calibration on the scenario's plant or on the model's
+CalibrationPlant = Literal["plant", "model"]
 #: a campaign variant's kind, the onset and channels of its faults, its static thresholds
 VariantKind = Literal["scenario", "ukf"]
 FaultOnset = Literal["moving_or_rest"]

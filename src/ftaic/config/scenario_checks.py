@@ -44,6 +44,7 @@ def check_consistency(s: Scenario, source: str) -> None:
     _check_targets(s, source, n)
     _check_faults(s, source, {"encoder": n, "velocity": n, "camera": m})
     _check_disturbances(s, source)
+    _check_obstacles(s, source)
 
 
 def _check_plant(s: Scenario, source: str) -> None:
@@ -316,3 +317,17 @@ def _check_disturbances(s: Scenario, source: str) -> None:
                 d.t_start,
                 f"expected a time within the run (< {duration} s)",
             )
+
+
+def _check_obstacles(s: Scenario, source: str) -> None:
+    """Obstacles live in MuJoCo's scene; a box has three half-lengths, a sphere one radius."""
+    for i, o in enumerate(s.obstacles):
+        if s.plant.engine != "mujoco":
+            _fail(source, f"obstacles[{i}]", o.shape,
+                  "obstacles need MuJoCo's contacts: set plant.engine = 'mujoco' (the internal "
+                  "plant has no contacts; its collision is [[disturbances]] kind = 'block')")  # fmt: skip
+        want = 3 if o.shape == "box" else 1
+        if len(o.size) != want:
+            _fail(source, f"obstacles[{i}].size", o.size,
+                  "expected [a, b, c], a box's three half-lengths (m)" if want == 3
+                  else "expected [r], a sphere's radius (m)")  # fmt: skip

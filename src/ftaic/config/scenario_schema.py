@@ -31,6 +31,7 @@ from ftaic.config.messages import (
     format_validation_error,
     not_a_table,
 )
+from ftaic.config.plant_schema import Obstacle, Plant
 from ftaic.config.toml_io import model_to_toml
 from ftaic.errors import ConfigError
 from ftaic.vocabulary import (
@@ -45,7 +46,6 @@ from ftaic.vocabulary import (
     GPEvaluation,
     IntegralClamp,
     IntegratorName,
-    PlantEngine,
     PredictionName,
     RobotModelName,
     SensorName,
@@ -75,37 +75,6 @@ class Simulation(Section):
         default=1,
         description="steps between computing a torque and applying it: 1 (the authors') "
         "applies u_(k-1) during step k, 0 applies u_k within step k",
-    )
-
-
-_Fraction = Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)]
-
-
-class ModelError(Section):
-    """``[plant.model_error]``: the true arm off the controller's model, as a real robot is
-    (docs/urdf.md#model-error): each link's mass, each link's principal inertias and each
-    joint's damping times 1 ± the fraction, the signs drawn with ``seed``. MuJoCo plant only."""
-
-    mass: _Fraction = Field(default=0.0, description="fraction off each link's mass (0.1: ±10 %)")
-    inertia: _Fraction = Field(
-        default=0.0, description="fraction off each link's principal inertias"
-    )
-    damping: _Fraction = Field(default=0.0, description="fraction off each joint's damping")
-    seed: Annotated[int, Field(ge=0)] = Field(
-        default=0, description="seed of the signs (one perturbed arm per seed)"
-    )
-
-
-class Plant(Section):
-    """``[plant]``: what steps the true arm; the controller keeps its own model (docs/urdf.md#mujoco-as-the-plant)."""
-
-    engine: PlantEngine = Field(
-        default="internal",
-        description="internal (the robot model and simulation.integrator) or mujoco (the "
-        "URDF compiled by MuJoCo, its Euler or RK4; needs robot.model panda or urdf)",
-    )
-    model_error: ModelError = Field(
-        default_factory=ModelError, description="the true arm's parameters off the model's"
     )
 
 
@@ -407,6 +376,9 @@ class Scenario(Section):
     )
     faults: list[FaultSection] = Field(default_factory=list, description="the sensor faults")
     disturbances: list[Disturbance] = Field(default_factory=list, description="the disturbances")
+    obstacles: list[Obstacle] = Field(
+        default_factory=list, description="fixed boxes and spheres the arm can hit (MuJoCo plant)"
+    )
     fdi: FDI = Field(default_factory=FDI, description="fault detection, isolation and recovery")
 
     # -- convenience -------------------------------------------------------------------

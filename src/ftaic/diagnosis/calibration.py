@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ftaic.config.plant_schema import Plant
 from ftaic.config.scenario_checks import URDF_FIELDS
 from ftaic.diagnosis.disturbance import DisturbanceCalibration, channel_count
 from ftaic.diagnosis.fdi import Calibration
@@ -89,12 +90,15 @@ def healthy_scenario(s: Scenario) -> Scenario:
     """What calibration runs: the scenario with its faults removed and its Chebyshev tests
     on (``enabled``, ``method = "chebyshev"``; a static_spe scenario needs no calibration,
     and one asked for all the same is the Chebyshev tests'); with the disturbance rule on,
-    its disturbances removed too (the rule is calibrated on runs without them,
-    docs/fdi.md#disturbances)."""
+    its disturbances and obstacles removed too (the rule is calibrated on runs without them,
+    docs/fdi.md#disturbances); with ``plant.calibrate_on = "model"``, on the internal plant
+    without obstacles (docs/urdf.md#obstacles)."""
     data = s.model_dump()
     data["faults"] = []
     if s.fdi.disturbance.enabled:
-        data["disturbances"] = []
+        data["disturbances"], data["obstacles"] = [], []
+    if s.plant.calibrate_on == "model":
+        data["plant"], data["obstacles"] = Plant().model_dump(), []
     data["fdi"].update(enabled=True, method="chebyshev", calibration=None)
     return s.updated(data)
 
@@ -122,8 +126,11 @@ def calibration_key(s: Scenario) -> str:
     else:  # a preset's key as before the URDF fields existed: its caches stay valid
         for name in URDF_FIELDS:
             data["robot"].pop(name)
-    if s.plant.engine == "internal":  # the key as before [plant] existed: caches stay valid
+    on_model = s.plant.engine == "internal" or s.plant.calibrate_on == "model"
+    if on_model:  # the key as before [plant] existed: caches stay valid
         data.pop("plant")
+    if not s.obstacles or s.fdi.disturbance.enabled or on_model:  # none in the calibration runs
+        data.pop("obstacles")
     if any(v is None for v in data["controller"]["pid"].values()):  # a left-out gain:
         from ftaic.robots import pid_with_defaults  # the one that runs
 

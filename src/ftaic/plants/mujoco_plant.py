@@ -17,6 +17,11 @@ torque interface compensates it), the robot's armature on each dof, and Euler wi
 implicit damping (``eulerdamp`` off), so that MuJoCo's Euler is the semi-implicit step
 q̇_{k+1} = q̇_k + dt q̈_k, q_{k+1} = q_k + dt q̇_{k+1}; ``simulation.integrator = "rk4"`` runs
 MuJoCo's RK4. MuJoCo has no explicit Euler: ``"euler"`` runs its (semi-implicit) Euler.
+
+``[[obstacles]]`` (docs/urdf.md#obstacles) add fixed boxes and spheres to the scene
+(:func:`with_obstacles`) and turn contacts on between them and the arm's collision geometry
+only (:func:`obstacle_contacts`: no self-collision, joint limits still off), without the
+solver's warm start, so that a step depends on (q, q̇, u) alone.
 """
 
 from __future__ import annotations
@@ -113,6 +118,46 @@ def configured(model: Any, dt: float, integrator: str, gravity: Array) -> Any:  
     return model
 
 
+def obstacle_name(i: int) -> str:
+    return f"ftaic_obstacle_{i}"
+
+
+def with_obstacles(text: str, obstacles: Any) -> Any:  # noqa: ANN401
+    """The MuJoCo model of the converted URDF ``text`` with each ``[[obstacles]]`` entry a
+    geom of the world body: a box of half-lengths ``size`` turned by ``rpy`` (extrinsic x,
+    y, z), or a sphere of radius ``size[0]``, centred at ``position``."""
+    mj = _mujoco()
+    spec = mj.MjSpec.from_string(text)
+    for i, o in enumerate(obstacles):
+        geom = spec.worldbody.add_geom()
+        geom.name = obstacle_name(i)
+        geom.pos = list(o.position)
+        if o.shape == "box":
+            geom.type, geom.size = mj.mjtGeom.mjGEOM_BOX, list(o.size)
+            quat = np.empty(4)
+            mj.mju_euler2Quat(quat, np.asarray(o.rpy, dtype=float), "XYZ")
+            geom.quat = quat
+        else:
+            geom.type, geom.size = mj.mjtGeom.mjGEOM_SPHERE, [o.size[0], 0.0, 0.0]
+    return spec.compile()
+
+
+def obstacle_contacts(model: Any, count: int) -> Any:  # noqa: ANN401
+    """Contacts on, between the ``count`` obstacles and the arm only: MuJoCo pairs geoms a,
+    b when contype_a & conaffinity_b or contype_b & conaffinity_a, so the arm's geoms get
+    (1, 0) and the obstacles' (0, 1): arm–obstacle pairs, no arm–arm nor obstacle–obstacle.
+    Joint limits stay off (as on the internal plant), and the solver starts cold each step."""
+    mj = _mujoco()
+    off = mj.mjtDisableBit
+    model.opt.disableflags &= ~(off.mjDSBL_CONTACT | off.mjDSBL_CONSTRAINT)
+    model.opt.disableflags |= off.mjDSBL_WARMSTART
+    ids = [mj.mj_name2id(model, mj.mjtObj.mjOBJ_GEOM, obstacle_name(i)) for i in range(count)]
+    model.geom_contype[:], model.geom_conaffinity[:] = 1, 0
+    model.geom_contype[ids], model.geom_conaffinity[ids] = 0, 1
+    model.jnt_limited[:] = False
+    return model
+
+
 def model_error_into(model: Any, dof: np.ndarray, mass: float, inertia: float, damping: float,
                      seed: int) -> None:  # noqa: ANN401  # fmt: skip
     """The true arm off the controller's model ([plant.model_error]): every moving link's mass
@@ -158,14 +203,16 @@ class MujocoPlant:
         """The plant of a scenario (its dt, integrator and ``[plant.model_error]``) for the
         controller's ``robot``."""
         sim, error = scenario.simulation, scenario.plant.model_error
-        plant = cls.for_robot(robot, sim.dt, sim.integrator)
+        plant = cls.for_robot(robot, sim.dt, sim.integrator, tuple(scenario.obstacles))
         model_error_into(plant.model, plant.dof, error.mass, error.inertia, error.damping,
                          error.seed)  # fmt: skip
         return plant
 
     @classmethod
-    def for_robot(cls, robot: Robot, dt: float, integrator: str = "semi_implicit") -> MujocoPlant:
-        """The plant of a Pinocchio arm (the Panda preset or ``robot.model = "urdf"``)."""
+    def for_robot(cls, robot: Robot, dt: float, integrator: str = "semi_implicit",
+                  obstacles: tuple = ()) -> MujocoPlant:  # fmt: skip
+        """The plant of a Pinocchio arm (the Panda preset or ``robot.model = "urdf"``) in a
+        scene with ``obstacles`` (``[[obstacles]]`` entries)."""
         from ftaic.robots.pinocchio_robot import PinocchioRobot
 
         if not isinstance(robot, PinocchioRobot):
@@ -174,7 +221,7 @@ class MujocoPlant:
         mj, pmodel = _mujoco(), robot.pinocchio_model
         text, dropped = mujoco_urdf(Path(robot.urdf), robot.locked)
         try:
-            model = mj.MjModel.from_xml_string(text)
+            model = with_obstacles(text, obstacles) if obstacles else mj.MjModel.from_xml_string(text)
         except ValueError as exc:
             first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
             raise ConfigError(f"plant.engine: MuJoCo cannot compile {robot.urdf} ({first})") from None
@@ -185,6 +232,8 @@ class MujocoPlant:
                               f"the controller's {names}")  # fmt: skip
         qpos, dof = model.jnt_qposadr[ids].copy(), model.jnt_dofadr[ids].copy()
         model = configured(model, dt, integrator, np.asarray(robot.gravity, dtype=float))
+        if obstacles:
+            model = obstacle_contacts(model, len(obstacles))
         model.dof_armature[dof] = np.asarray(pmodel.armature, dtype=float)
         ee = mj.mj_name2id(model, mj.mjtObj.mjOBJ_BODY, robot.ee_frame)
         return cls(model, qpos, dof, dropped, int(ee))
@@ -239,6 +288,16 @@ class MujocoPlant:
         for b in range(q.shape[0]):
             q_next[b], dq_next[b] = self.step_one(q[b], dq[b], u[b])
         return q_next, dq_next
+
+    def contact_force(self) -> float:
+        """The size of the obstacles' total contact force on the arm (N) in the step just
+        ended by :meth:`advance` (0 without a contact; MuJoCo's ``mj_contactForce``)."""
+        mj, d = _mujoco(), self.data
+        total, wrench = np.zeros(3), np.empty(6)
+        for i in range(d.ncon):
+            mj.mj_contactForce(self.model, d, i, wrench)
+            total += d.contact[i].frame.reshape(3, 3).T @ wrench[:3]  # contact frame → world
+        return float(np.linalg.norm(total))
 
     def forward_dynamics(self, q: Array, dq: Array, u: Array) -> Array:
         """MuJoCo's q̈ at (q, q̇) under u (``mj_forward``), 1-D, in the controller's order."""

@@ -8,9 +8,10 @@ noise streams for a seed, the same fault injection, camera frames), but for one 
 with the camera's point from MuJoCo's kinematics (:class:`StepSensors`: a tenth of the cost).
 The torque applied during step k is the stepper's u_{k-d} with d =
 ``simulation.control_delay_steps``, as in the closed loop; the `block` disturbance holds the
-arm (q̇ = 0). The record is the trajectories and the isolations; the detector's per-step
-statistics stay inside the stepper (the closed loop, :func:`ftaic.simulation.simulate`,
-records them).
+arm (q̇ = 0), and ``[[obstacles]]`` push it back through MuJoCo's contacts. The record is the
+trajectories, the isolations and, in a scene with obstacles, the contact force; the
+detector's per-step statistics stay inside the stepper (the closed loop,
+:func:`ftaic.simulation.simulate`, records them).
 """
 
 from __future__ import annotations
@@ -99,6 +100,10 @@ class StepLoopRun:
     #: with ``diagnose_every_step``: the detector's alarm (K,) and the belief μ_q (K, n)
     alarm: np.ndarray | None = None
     mu_q: np.ndarray | None = None
+    #: with ``diagnose_every_step``: whether the disturbance rule reports a disturbance (K,)
+    disturbance: np.ndarray | None = None
+    #: in a scene with obstacles: the size of their contact force on the arm (K,) (N)
+    contact_force: np.ndarray | None = None
 
 
 def step_loop(s: Scenario, ctrl: UAICStepper, plant: MujocoPlant, seed: int | None = None,
@@ -114,7 +119,8 @@ def step_loop(s: Scenario, ctrl: UAICStepper, plant: MujocoPlant, seed: int | No
     precision = ctrl.precision.copy()  # recovery zeroes channels: restored after the run
     ctrl.reset(q, dq)
     out = {name: np.empty((K, n)) for name in ("q", "dq", "u", "mu_q")}
-    alarm = np.zeros(K, dtype=bool)
+    alarm, disturbance = np.zeros(K, dtype=bool), np.zeros(K, dtype=bool)
+    force = np.zeros(K) if s.obstacles else None
     isolations: list[tuple[int, str, int | None]] = []
     seen = 0  # isolations reported
     commands = [np.zeros(n)] * delay  # u_{k-d}, ..., u_{k-1}: the torques still to apply
@@ -128,6 +134,7 @@ def step_loop(s: Scenario, ctrl: UAICStepper, plant: MujocoPlant, seed: int | No
             if diagnose_every_step:
                 diagnosis, out["mu_q"][k] = ctrl.diagnosis, ctrl.mu[:n]
                 alarm[k] = diagnosis is not None and diagnosis.alarm
+                disturbance[k] = diagnosis is not None and diagnosis.disturbance
             if ctrl.isolation_count > seen:  # the diagnosis only when it says more
                 seen, diagnosis = ctrl.isolation_count, ctrl.diagnosis
                 if diagnosis is not None and diagnosis.isolated is not None:
@@ -136,9 +143,12 @@ def step_loop(s: Scenario, ctrl: UAICStepper, plant: MujocoPlant, seed: int | No
                 dq = np.zeros(n)
             else:
                 q, dq = plant.advance(u)
+            if force is not None:
+                force[k] = plant.contact_force()
         wall = time.perf_counter() - start
     finally:
         ctrl.precision = precision
     t = np.arange(K) * s.simulation.dt
-    kept = (alarm, out["mu_q"]) if diagnose_every_step else (None, None)
-    return StepLoopRun(t, out["q"], out["dq"], out["u"], goals, tuple(isolations), wall, *kept)
+    kept = {"alarm": alarm, "mu_q": out["mu_q"], "disturbance": disturbance}
+    return StepLoopRun(t, out["q"], out["dq"], out["u"], goals, tuple(isolations), wall,
+                       contact_force=force, **(kept if diagnose_every_step else {}))  # fmt: skip
