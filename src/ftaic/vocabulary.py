@@ -47,6 +47,9 @@ VisualPrediction = Literal["controller", "dynamics"]
 DisturbanceKind = Literal["block"]
 #: plant.engine: what steps the true arm, the internal model or MuJoCo (docs/urdf.md#mujoco-as-the-plant)
 PlantEngine = Literal["internal", "mujoco"]
+#: robot.gravity_compensation_from: the angles the torque interface's G(q) is computed at, the
+#: true ones (the plant without gravity) or the encoders' readings (docs/panda.md#gravity-compensation-from-the-encoders)
+GravitySource = Literal["true_angles", "encoders"]
 #: a campaign variant's kind, the onset and channels of its faults, its static thresholds
 VariantKind = Literal["scenario", "ukf"]
 FaultOnset = Literal["moving_or_rest"]

@@ -35,6 +35,7 @@ def check_consistency(s: Scenario, source: str) -> None:
     """Checks that need more than one field: lengths against n, times against the run."""
     _check_plant(s, source)
     _check_robot_source(s, source)
+    _check_gravity_source(s, source)
     n, m = robot_dims(s.robot)
     _check_run(s, source, n)
     _check_precisions(s, source, n, m)
@@ -86,6 +87,15 @@ def _check_robot_source(s: Scenario, source: str) -> None:
         message = str(exc)
         raise ConfigError(message if message.startswith(source) else f"{source}: {message}"
                           ) from None  # fmt: skip
+
+
+def _check_gravity_source(s: Scenario, source: str) -> None:
+    """Compensating from the encoders is a way of compensating: it needs the compensation on."""
+    robot = s.robot
+    if robot.gravity_compensation_from == "encoders" and not robot.gravity_compensation:
+        _fail(source, "robot.gravity_compensation_from", robot.gravity_compensation_from,
+              "expected it only with robot.gravity_compensation = true (set that, or remove "
+              "gravity_compensation_from)")  # fmt: skip
 
 
 def _check_run(s: Scenario, source: str, n: int) -> None:

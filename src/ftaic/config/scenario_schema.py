@@ -43,6 +43,7 @@ from ftaic.vocabulary import (
     FaultKind,
     GPDesign,
     GPEvaluation,
+    GravitySource,
     IntegralClamp,
     IntegratorName,
     PlantEngine,
@@ -136,6 +137,13 @@ class RobotSection(Section):
     )
     gravity_compensation: bool = Field(
         default=False, description="the torque interface adds G(q) to the command (as the Panda's)"
+    )
+    gravity_compensation_from: GravitySource = Field(
+        default="true_angles",
+        description="with gravity_compensation = true, the angles G is computed at: true_angles "
+        "(the plant is the arm without gravity) or encoders (the plant has gravity and the "
+        "interface adds G(y_q) of the step's encoder reading, faults included; "
+        "docs/panda.md#gravity-compensation-from-the-encoders)",
     )
     q0: Vector = Field(
         default_factory=lambda: [-math.pi / 2, 0.0],

@@ -121,6 +121,8 @@ def calibration_key(s: Scenario) -> str:
     else:  # a preset's key as before the URDF fields existed: its caches stay valid
         for name in ("urdf", "end_effector", "locked_joints", "armature"):
             data["robot"].pop(name)
+    if s.robot.gravity_compensation_from == "true_angles":  # as before the field existed
+        data["robot"].pop("gravity_compensation_from")
     if s.plant.engine == "internal":  # the key as before [plant] existed: caches stay valid
         data.pop("plant")
     if any(v is None for v in data["controller"]["pid"].values()):  # a left-out gain:

@@ -88,7 +88,7 @@ def initial_state(setup: RunSetup, model: LoopModel, B: int) -> TrialState:
         return np.broadcast_to(v, (B, *np.shape(v))).copy()  # a writable copy per trial
 
     zn, delay = np.zeros(n), s.simulation.control_delay_steps
-    plant = PlantState(rows(q0), rows(dq0), rows(held), rows(held_set))
+    plant = PlantState(rows(q0), rows(dq0), rows(held), rows(held_set), rows(q0))
     controller = ControllerState(
         rows(mu0), rows(zn), rows(zn), rows(zn), rows(setup.precision.values),
         rows(np.zeros((delay + 1, n))), rows(zn), rows(ukf_x), rows(ukf_P),

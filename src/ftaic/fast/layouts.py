@@ -233,7 +233,8 @@ FDI_OFF, FDI_MONITOR, FDI_TEST, FDI_ON = 0, 1, 2, 3
 class LoopConfig(NamedTuple):
     """Sizes and the run's scalars: joints n, camera coordinates m, steps, Δt, control
     delay, integrator and estimator codes, FDI mode, the streamed summary's split step
-    (healthy before it), whether F is evaluated."""
+    (healthy before it), whether F is evaluated, whether the plant's torque adds the
+    servo's G(ŷ_q) (gravity compensated from the encoders, :mod:`ftaic.plants.gravity`)."""
 
     n: int
     m: int
@@ -245,13 +246,17 @@ class LoopConfig(NamedTuple):
     fdi_mode: int
     split: int
     free_energy: bool
+    gravity_from_encoders: bool
 
 
 class LoopModel(NamedTuple):
-    """Everything constant over a batch of trials."""
+    """Everything constant over a batch of trials; ``plant_robot`` is the arm the plant
+    integrates (``robot``, the controller's, but with gravity when compensated from the
+    encoders)."""
 
     config: LoopConfig
     robot: RobotModel
+    plant_robot: RobotModel
     sensors: SensorModel
     faults: FaultTable
     camera: ObservationModel
@@ -270,12 +275,14 @@ class LoopModel(NamedTuple):
 
 
 class PlantState(NamedTuple):
-    """The simulated arm and what its sensors' faults hold."""
+    """The simulated arm, what its sensors' faults hold, and the servo's last finite encoder
+    reading ŷ_q (its gravity compensation from the encoders)."""
 
     q: np.ndarray  # (n,) true joint angles
     dq: np.ndarray  # (n,)
     held: np.ndarray  # (F, max(n, m)) what each freeze holds
     held_set: np.ndarray  # (F,) int64: 1 once the freeze has taken its value
+    servo_q: np.ndarray  # (n,) ŷ_q: q_0 until the first finite reading
 
 
 class ControllerState(NamedTuple):

@@ -7,7 +7,9 @@ UKF) and detector, as a short sequence of the functions of :mod:`ftaic.fast` (tw
 2. the controlling estimator predicts and takes its innovation (:func:`controller_prepare`);
 3.–4. the detector tests, isolates and recovers (:func:`~ftaic.fast.fdi.fdi_step`);
 5. the estimator updates its belief and acts (:func:`controller_update`);
-6. the plant integrates step k under the delayed command (:func:`~ftaic.fast.robot.plant_step`);
+6. the plant integrates step k under the delayed command (:func:`~ftaic.fast.robot.plant_step`),
+   plus the servo's G(ŷ_q) when gravity is compensated from the encoders
+   (:func:`~ftaic.fast.robot.servo_torque_into`);
 7. the step is recorded (:func:`record_step`).
 
 The hot loop allocates nothing (``ftaic.jit.hot``); :func:`run_batch_kernel` allocates a
@@ -40,7 +42,7 @@ from ftaic.fast.layouts import (
     TrialOutputs,
     TrialState,
 )
-from ftaic.fast.robot import plant_step
+from ftaic.fast.robot import plant_step, servo_torque_into
 from ftaic.fast.sensors import read_sensors_into
 from ftaic.fast.uaic import (
     action_update_into,
@@ -221,9 +223,12 @@ def trial_steps(model, state, work, out, k_begin, k_end, noise, fault_noise):
         F = decide_step(model, state, work, out, k, model.goals[k])  # 2.–5.
         u = work.action.u_applied
         record_step(out.trajectory, k, plant, ctrl.mu, u, work.sensor.y, F, residual)  # 7.
-        plant_step(
-            model.robot, work.chain, cfg.integrator, model.blocked[k], plant.q, plant.dq, u, cfg.dt
-        )  # 6.
+        if cfg.gravity_from_encoders:
+            servo_torque_into(model.plant_robot, work.chain, work.sensor.y, plant.servo_q, u,
+                              work.u_plant)  # fmt: skip
+            u = work.u_plant
+        plant_step(model.plant_robot, work.chain, cfg.integrator, model.blocked[k], plant.q,
+                   plant.dq, u, cfg.dt)  # 6.  # fmt: skip
 
 
 @inlined
@@ -232,7 +237,7 @@ def trial_state(batch, b):
     return the counters' record)."""
     p, c, d, z = batch.plant, batch.controller, batch.detector, batch.detector.disturbance
     return TrialState(
-        PlantState(p.q[b], p.dq[b], p.held[b], p.held_set[b]),
+        PlantState(p.q[b], p.dq[b], p.held[b], p.held_set[b], p.servo_q[b]),
         ControllerState(c.mu[b], c.mu_pp[b], c.mu_u[b], c.iota[b], c.prec[b], c.commands[b],
                         c.u_prev[b], c.ukf_x[b], c.ukf_P[b]),
         DetectorState(d.mu_p[b], d.mu_v[b], d.prec_p[b], d.prec_v[b], d.excluded[b],

@@ -39,6 +39,7 @@ from ftaic.fast.layouts import (
     UAICModel,
     UKFModel,
 )
+from ftaic.plants.gravity import compensates_from_encoders, plant_robot
 from ftaic.sensors.injection import fault_table
 
 #: every field of the settings the packers read → the LoopModel field it is packed into
@@ -356,10 +357,12 @@ def pack_model(setup, fdi_mode: str, split: int, sweep: np.ndarray) -> LoopModel
         n, m, setup.n_steps, float(s.simulation.dt), int(s.simulation.control_delay_steps),
         V.code("integrator", s.simulation.integrator), controller_code(ctrl),
         V.code("fdi_mode", fdi_mode), int(split), bool(free_energy),
+        compensates_from_encoders(s.robot),
     )  # fmt: skip
     return LoopModel(
         config=config,
         robot=pack_robot(robot),
+        plant_robot=pack_robot(plant_robot(s.robot, robot)),
         sensors=pack_sensors(setup.sensors, s.sensors.camera.distortion),
         faults=fault_table(setup.sensors.faults, n, m),
         camera=pack_observation(ctrl.camera, n, m),

@@ -145,6 +145,19 @@ def gravity_into(robot, chain_work, q, tau):
 
 
 @hot
+def servo_torque_into(robot, chain_work, y, servo_q, u_applied, u_plant):
+    """The torque of a plant compensated from the encoders (:mod:`ftaic.plants.gravity`):
+    ŷ_q ← y_q on each finite channel of the reading ``y`` (into ``servo_q``), then
+    u_plant = u_{k−d} + G(ŷ_q) (``robot`` the arm with gravity)."""
+    for j in range(servo_q.shape[0]):
+        if math.isfinite(y[j]):
+            servo_q[j] = y[j]
+    gravity_into(robot, chain_work, servo_q, u_plant)
+    for j in range(u_plant.shape[0]):
+        u_plant[j] += u_applied[j]
+
+
+@hot
 def plant_step(robot, chain_work, integrator, blocked, q, dq, u_applied, dt):
     """The plant over step k: the ``block`` disturbance holds the arm (q̇ = 0, q kept),
     else one integrator step with the applied torque."""

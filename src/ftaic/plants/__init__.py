@@ -4,7 +4,9 @@
 ``[plant] engine = "internal"`` (the default) integrates the robot model with
 ``simulation.integrator``; ``"mujoco"`` steps the same URDF compiled by MuJoCo
 (:mod:`ftaic.plants.mujoco_plant`, docs/urdf.md#mujoco-as-the-plant). Either way the controller
-keeps its own model. A plant holds no state between steps: the loop hands it (q, q̇) each
+keeps its own model. With ``robot.gravity_compensation_from = "encoders"`` the plant has
+gravity and the loop adds the servo's G(ŷ_q) to the applied torque
+(:mod:`ftaic.plants.gravity`). A plant holds no state between steps: the loop hands it (q, q̇) each
 step, so the `block` disturbance (q̇ = 0) and batches of trials need nothing of it.
 """
 
@@ -40,7 +42,12 @@ class InternalPlant:
 
 
 def plant_for(scenario: Scenario, robot: Robot) -> Plant:
-    """The plant of a scenario's ``[plant]`` for its ``robot`` (the controller's model)."""
+    """The plant of a scenario's ``[plant]`` for its ``robot`` (the controller's model); with
+    gravity compensated from the encoders, of that arm with gravity
+    (:func:`ftaic.plants.gravity.plant_robot`: the loop adds the servo's G(ŷ_q))."""
+    from ftaic.plants.gravity import plant_robot
+
+    robot = plant_robot(scenario.robot, robot)
     if scenario.plant.engine == "mujoco":
         from ftaic.plants.mujoco_plant import MujocoPlant
 

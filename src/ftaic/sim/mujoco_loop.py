@@ -7,8 +7,9 @@ The sensors are the scenario's, read as :class:`ftaic.sensors.SensorRun` reads t
 noise streams for a seed, the same fault injection, camera frames), but for one trial and
 with the camera's point from MuJoCo's kinematics (:class:`StepSensors`: a tenth of the cost).
 The torque applied during step k is the stepper's u_{k-d} with d =
-``simulation.control_delay_steps``, as in the closed loop; the `block` disturbance holds the
-arm (q̇ = 0). The record is the trajectories and the isolations; the detector's per-step
+``simulation.control_delay_steps``, as in the closed loop, plus the servo's G(ŷ_q,k) of the
+step's encoder reading with ``robot.gravity_compensation_from = "encoders"``
+(:mod:`ftaic.plants.gravity`); the `block` disturbance holds the arm (q̇ = 0). The record is the trajectories and the isolations; the detector's per-step
 statistics stay inside the stepper (the closed loop, :func:`ftaic.simulation.simulate`,
 records them).
 """
@@ -21,8 +22,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ftaic.control import UAICStepper
+from ftaic.errors import ConfigError
+from ftaic.plants.gravity import EncoderGravity, encoder_gravity
 from ftaic.plants.mujoco_plant import MujocoPlant
-from ftaic.robots import robot_from_section
+from ftaic.robots import Robot, robot_from_section
 from ftaic.scenario import Scenario
 from ftaic.seeds import FAULT_NOISE_STREAM, SENSOR_NOISE_STREAM, trial_generators
 from ftaic.sensors import SensorSuite
@@ -101,13 +104,25 @@ class StepLoopRun:
     mu_q: np.ndarray | None = None
 
 
+def servo_for(s: Scenario, plant: MujocoPlant, robot: Robot) -> EncoderGravity | None:
+    """The servo's gravity compensation from the encoders (None without it), after checking
+    the plant has the gravity it compensates."""
+    servo = encoder_gravity(s.robot, robot, np.asarray(s.robot.q0, dtype=float)[None])
+    if servo is not None and not np.any(plant.model.opt.gravity):
+        raise ConfigError("plant: robot.gravity_compensation_from = 'encoders' needs a plant with "
+                          "gravity: build it with ftaic.plants.plant_for(s, robot)")  # fmt: skip
+    return servo
+
+
 def step_loop(s: Scenario, ctrl: UAICStepper, plant: MujocoPlant, seed: int | None = None,
               diagnose_every_step: bool = False) -> StepLoopRun:  # fmt: skip
     """Run scenario ``s`` (its targets, faults, disturbances, sensors; seed: its own) with the
     controller ``ctrl`` on ``plant``, one step at a time; returns the record.
     ``diagnose_every_step`` also records each step's alarm and belief (slower: the
     diagnosis is built at every step)."""
-    suite, goals, blocked = schedule(s, robot_from_section(s.robot))
+    robot = robot_from_section(s.robot)
+    suite, goals, blocked = schedule(s, robot)
+    servo = servo_for(s, plant, robot)
     K, n, delay = s.n_steps, suite.robot.n, s.simulation.control_delay_steps
     sensors = StepSensors(suite, s.simulation.seed if seed is None else seed, K)
     q, dq = np.asarray(s.robot.q0, dtype=float), np.asarray(s.robot.dq0, dtype=float)
@@ -132,10 +147,11 @@ def step_loop(s: Scenario, ctrl: UAICStepper, plant: MujocoPlant, seed: int | No
                 seen, diagnosis = ctrl.isolation_count, ctrl.diagnosis
                 if diagnosis is not None and diagnosis.isolated is not None:
                     isolations.append((k, *diagnosis.isolated))
+            gravity = servo.torque(y[None, :n])[0] if servo is not None else None
             if blocked[k]:  # held still: the plant does not move
                 dq = np.zeros(n)
             else:
-                q, dq = plant.advance(u)
+                q, dq = plant.advance(u if gravity is None else u + gravity)
         wall = time.perf_counter() - start
     finally:
         ctrl.precision = precision

@@ -25,6 +25,7 @@ from ftaic.diagnosis.isolation import NONE
 from ftaic.diagnosis.streaming import STREAM_SWEEP, split_step, summary_from_steps
 from ftaic.errors import ConfigError
 from ftaic.plants import plant_for
+from ftaic.plants.gravity import encoder_gravity
 from ftaic.seeds import Seed, seed_id
 from ftaic.sim.build import RunSetup
 from ftaic.sim.result import TRAJECTORY, DetectorRecord, MonitorRecord, SimulationResult, TestRecord
@@ -187,6 +188,7 @@ def run_batch(
     dq = np.tile(np.asarray(s.robot.dq0, dtype=float), (B, 1))
     state: Any = ctrl.initial_state(q, dq, setup.precision.batched(B))
     fdi_state = fdi.start(q, dq) if fdi is not None else None
+    servo = encoder_gravity(s.robot, robot, q)  # None unless compensating from the encoders
     sensors = setup.sensors.start(seeds)
     commands = np.zeros((delay + 1, B, n))  # commands[j] = u_{k-j} after this step's push
     recorder = _Recorder(setup, B, set(TRAJECTORY if record is None else record), fdi_mode)
@@ -194,6 +196,7 @@ def run_batch(
     start, every = time.perf_counter(), max(1, K // 100)
     for k in range(K):
         reading = sensors.read(k, q, dq)  # 1. sensors read x_k
+        servo_gravity = servo.torque(reading.y_q) if servo is not None else None
         innov = ctrl.prepare(state, reading)  # 2. prediction and residual r_k
         if fdi is not None:  # 3.–4. test, isolate, recover before the update
             fdi_state, out = fdi.step(k, fdi_state, reading, innov, u_prev, fdi_mode)
@@ -213,7 +216,8 @@ def run_batch(
         if setup.blocked[k]:  # 6. the `block` disturbance holds the arm still
             dq = np.zeros_like(dq)
         else:
-            q, dq = plant.step(q, dq, u_applied, dt)
+            u_plant = u_applied if servo_gravity is None else u_applied + servo_gravity
+            q, dq = plant.step(q, dq, u_plant, dt)
         u_prev = u_applied
         if progress is not None and (k % every == 0 or k == K - 1):
             progress(k + 1, K)
