@@ -3,8 +3,11 @@
 Needs the extra ftaic[panda]. Prints, one JSON line each: the GP camera model's accuracy
 against N and the training noise; the authors' tuning; the three Panda scenarios over 20
 seeds with and without recovery, as shipped and with the camera's distortion scaled to the
-arm (`scaled_camera`; arguments pick parts: gp authors scenarios figure scaled_camera). Writes docs/figures/panda_encoder_fault.png. About 10 min
-on 2 cores from an empty cache (GP fits, one calibration of 200 + 200 healthy runs).
+arm (`scaled_camera`), with gravity compensated at the true angles and from the encoders
+(`gravity_encoders`; arguments pick parts: gp authors scenarios figure scaled_camera
+gravity_encoders). Writes docs/figures/panda_encoder_fault.png. About 10 min on 2 cores from
+an empty cache (GP fits, one calibration of 200 + 200 healthy runs; `gravity_encoders` one
+more).
 """
 
 from __future__ import annotations
@@ -167,7 +170,8 @@ def encoder_fault_figure() -> None:
 if __name__ == "__main__":
     import sys
 
-    parts = sys.argv[1:] or ["gp", "authors", "scenarios", "figure", "scaled_camera"]
+    parts = sys.argv[1:] or ["gp", "authors", "scenarios", "figure", "scaled_camera",
+                             "gravity_encoders"]  # fmt: skip
     if "gp" in parts:
         gp_accuracy()
     if "authors" in parts:
@@ -180,3 +184,6 @@ if __name__ == "__main__":
         changes = scaled_distortion_changes()
         print(json.dumps(changes), flush=True)
         scenarios(changes, "scaled_distortion")
+    if "gravity_encoders" in parts:  # issue #15 item 5: G computed from the measured encoders
+        scenarios(label="gravity_true_angles")
+        scenarios({"robot": {"gravity_compensation_from": "encoders"}}, "gravity_encoders")

@@ -60,6 +60,9 @@ OTHER_VALUES: dict[str, Any] = {
 URDF_LEAVES = ("robot.urdf", "robot.end_effector", "robot.locked_joints", "robot.armature",
                "plant.engine", "plant.model_error.mass", "plant.model_error.inertia",
                "plant.model_error.damping", "plant.model_error.seed")  # fmt: skip
+#: leaves whose other value needs another field changed with it: gravity from the encoders
+#: needs robot.gravity_compensation = true (tests/test_gravity_encoders.py keys it)
+COMPANION_LEAVES = ("robot.gravity_compensation_from",)
 
 
 def base_scenario(**changes: Any) -> Scenario:
@@ -137,7 +140,7 @@ def in_key(path: str) -> bool:
 
 
 LEAVES = [leaf for leaf in leaves(Scenario, base_scenario().model_dump())
-          if leaf[0] not in URDF_LEAVES]  # fmt: skip
+          if leaf[0] not in URDF_LEAVES + COMPANION_LEAVES]  # fmt: skip
 KEYED = [path for path, _, _ in LEAVES if in_key(path)]
 NOT_KEYED = [path for path, _, _ in LEAVES if not in_key(path)]
 
