@@ -234,7 +234,7 @@ def test_sensor_readings(data, seed, steps):
     if not any(f.kind == "noise" for f in suite.faults):
         extra = np.zeros((steps, D))
     held, held_set = freeze_memory(table)
-    plant = PlantState(np.zeros(N), np.zeros(N), held, held_set, np.zeros(N))
+    plant = PlantState(np.zeros(N), np.zeros(N), held, held_set)
     sw = SensorWork(np.empty(D), np.empty(D), np.empty(M), np.empty((M, N)))
     for k in range(steps):
         q, dq = (

@@ -72,7 +72,7 @@ def test_sensor_readings(kind, data, seed, steps, camera_on, period, sigmas):
         z = _blocks(np.random.default_rng(child_seed(sd, SENSOR_NOISE_STREAM)), steps, D)
         extra = _blocks(np.random.default_rng(child_seed(sd, FAULT_NOISE_STREAM)), steps, D)
         held, held_set = freeze_memory(table)
-        plant = PlantState(np.zeros(n), np.zeros(n), held, held_set, np.zeros(n))
+        plant = PlantState(np.zeros(n), np.zeros(n), held, held_set)
         sw = SensorWork(np.empty(D), np.empty(D), np.empty(m), np.empty((m, n)))
         trials.append((z, extra if noisy else np.zeros((steps, D)), plant, sw))
 

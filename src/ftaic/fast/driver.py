@@ -42,7 +42,7 @@ from ftaic.fast.layouts import (
     TrialOutputs,
     TrialState,
 )
-from ftaic.fast.pack import pack_model, pack_robot
+from ftaic.fast.pack import pack_model, pack_plant_robot, pack_robot
 from ftaic.seeds import FAULT_NOISE_STREAM, SENSOR_NOISE_STREAM, Seed, child_seed, seed_id
 from ftaic.sensors.injection import freeze_memory
 from ftaic.sensors.noise import BLOCK_ROWS
@@ -88,7 +88,9 @@ def initial_state(setup: RunSetup, model: LoopModel, B: int) -> TrialState:
         return np.broadcast_to(v, (B, *np.shape(v))).copy()  # a writable copy per trial
 
     zn, delay = np.zeros(n), s.simulation.control_delay_steps
-    plant = PlantState(rows(q0), rows(dq0), rows(held), rows(held_set), rows(q0))
+    servo = np.zeros((1, held.shape[1]))  # the servo's ŷ_q after the freezes' rows: q_0
+    servo[0, :n] = q0
+    plant = PlantState(rows(q0), rows(dq0), rows(np.vstack([held, servo])), rows(held_set))
     controller = ControllerState(
         rows(mu0), rows(zn), rows(zn), rows(zn), rows(setup.precision.values),
         rows(np.zeros((delay + 1, n))), rows(zn), rows(ukf_x), rows(ukf_P),
@@ -165,7 +167,7 @@ def _check_runnable(setup: RunSetup, fdi_mode: str) -> str:
     return fdi_mode
 
 
-def _run_chunks(model, state, out, seeds, progress, threads, has_fault_noise) -> None:  # noqa: ANN001
+def _run_chunks(model, plant_robot, state, out, seeds, progress, threads, has_fault_noise) -> None:  # noqa: ANN001
     """The kernel over chunks of trials (threads share the outputs) and segments of steps."""
     from ftaic.fast.loop import run_batch_kernel
 
@@ -184,7 +186,7 @@ def _run_chunks(model, state, out, seeds, progress, threads, has_fault_noise) ->
             else:
                 extra = np.zeros((z.shape[0], 1, D))
             try:
-                run_batch_kernel(model, st, ou, k0, k1, z, extra)
+                run_batch_kernel(model, plant_robot, st, ou, k0, k1, z, extra)
             except FloatingPointError as exc:
                 raise NumericalError(str(exc)) from exc
 
@@ -282,7 +284,8 @@ def run_batch_fast(
     state = initial_state(setup, model, B)
     has_fault_noise = any(f.kind == "noise" for f in setup.sensors.faults)
     start = time.perf_counter()
-    _run_chunks(model, state, out, seeds, progress, max(1, min(workers, B)), has_fault_noise)
+    _run_chunks(model, pack_plant_robot(setup), state, out, seeds, progress,
+                max(1, min(workers, B)), has_fault_noise)  # fmt: skip
     wall = time.perf_counter() - start
     empty = np.empty((B, 0, n))
     traj = out.trajectory

@@ -250,13 +250,11 @@ class LoopConfig(NamedTuple):
 
 
 class LoopModel(NamedTuple):
-    """Everything constant over a batch of trials; ``plant_robot`` is the arm the plant
-    integrates (``robot``, the controller's, but with gravity when compensated from the
-    encoders)."""
+    """Everything constant over a batch of trials (the arm the plant integrates is passed
+    beside it: :func:`ftaic.fast.pack.pack_plant_robot`)."""
 
     config: LoopConfig
     robot: RobotModel
-    plant_robot: RobotModel
     sensors: SensorModel
     faults: FaultTable
     camera: ObservationModel
@@ -275,14 +273,15 @@ class LoopModel(NamedTuple):
 
 
 class PlantState(NamedTuple):
-    """The simulated arm, what its sensors' faults hold, and the servo's last finite encoder
-    reading ŷ_q (its gravity compensation from the encoders)."""
+    """The simulated arm, what its sensors' faults hold, and in the last row of ``held`` the
+    servo's last finite encoder reading ŷ_q (its gravity compensation from the encoders). A
+    row, not a field: a first version with a field more here, a buffer more in the work space
+    and the plant's robot in the model made the paper run 1.2 times as long."""
 
     q: np.ndarray  # (n,) true joint angles
     dq: np.ndarray  # (n,)
-    held: np.ndarray  # (F, max(n, m)) what each freeze holds
+    held: np.ndarray  # (F + 1, max(n, m)) what each freeze holds; the last row ŷ_q (n first)
     held_set: np.ndarray  # (F,) int64: 1 once the freeze has taken its value
-    servo_q: np.ndarray  # (n,) ŷ_q: q_0 until the first finite reading
 
 
 class ControllerState(NamedTuple):

@@ -199,9 +199,10 @@ def record_step(out, k, plant, mu, u, y, F, residual):
 
 
 @hot_loop
-def trial_steps(model, state, work, out, k_begin, k_end, noise, fault_noise):
+def trial_steps(model, plant_robot, state, work, out, k_begin, k_end, noise, fault_noise):
     """Steps [k_begin, k_end) of one trial; ``noise``/``fault_noise`` rows are the steps'
-    standard-normal draws from k_begin (``fault_noise``: one row when no fault needs it)."""
+    standard-normal draws from k_begin (``fault_noise``: one row when no fault needs it);
+    ``plant_robot`` the arm the plant integrates (:func:`ftaic.fast.pack.pack_plant_robot`)."""
     cfg, plant, ctrl = model.config, state.plant, state.controller
     last = fault_noise.shape[0] - 1
     ukf = cfg.estimator != ESTIMATOR_UAIC and cfg.estimator != ESTIMATOR_AIC
@@ -223,11 +224,10 @@ def trial_steps(model, state, work, out, k_begin, k_end, noise, fault_noise):
         F = decide_step(model, state, work, out, k, model.goals[k])  # 2.–5.
         u = work.action.u_applied
         record_step(out.trajectory, k, plant, ctrl.mu, u, work.sensor.y, F, residual)  # 7.
-        if cfg.gravity_from_encoders:
-            servo_torque_into(model.plant_robot, work.chain, work.sensor.y, plant.servo_q, u,
-                              work.u_plant)  # fmt: skip
-            u = work.u_plant
-        plant_step(model.plant_robot, work.chain, cfg.integrator, model.blocked[k], plant.q,
+        if cfg.gravity_from_encoders:  # u_{k−d} + G(ŷ_q), after the record's u_{k−d}
+            servo_torque_into(plant_robot, work.chain, work.sensor.y, plant.held, u,
+                              work.action.u_ff)  # fmt: skip
+        plant_step(plant_robot, work.chain, cfg.integrator, model.blocked[k], plant.q,
                    plant.dq, u, cfg.dt)  # 6.  # fmt: skip
 
 
@@ -237,7 +237,7 @@ def trial_state(batch, b):
     return the counters' record)."""
     p, c, d, z = batch.plant, batch.controller, batch.detector, batch.detector.disturbance
     return TrialState(
-        PlantState(p.q[b], p.dq[b], p.held[b], p.held_set[b], p.servo_q[b]),
+        PlantState(p.q[b], p.dq[b], p.held[b], p.held_set[b]),
         ControllerState(c.mu[b], c.mu_pp[b], c.mu_u[b], c.iota[b], c.prec[b], c.commands[b],
                         c.u_prev[b], c.ukf_x[b], c.ukf_P[b]),
         DetectorState(d.mu_p[b], d.mu_v[b], d.prec_p[b], d.prec_v[b], d.excluded[b],
@@ -276,13 +276,13 @@ def new_workspace(model):
 
 
 @njit(cache=True, nogil=True)
-def run_batch_kernel(model, state, out, k_begin, k_end, noise, fault_noise):
+def run_batch_kernel(model, plant_robot, state, out, k_begin, k_end, noise, fault_noise):
     """Steps [k_begin, k_end) of trials one after another, without the GIL (the driver runs
     chunks in threads); every leading axis of ``state``, ``out`` and the noise is the trial."""
     for b in range(noise.shape[0]):
         work = new_workspace(model)
-        trial_steps(model, trial_state(state, b), work, trial_outputs(out, b), k_begin, k_end,
-                    noise[b], fault_noise[b])  # fmt: skip
+        trial_steps(model, plant_robot, trial_state(state, b), work, trial_outputs(out, b),
+                    k_begin, k_end, noise[b], fault_noise[b])  # fmt: skip
 
 
 STEP_OK, STEP_BAD_GOAL, STEP_BAD_PRECISION, STEP_NOT_FINITE = 0, 1, 2, 3

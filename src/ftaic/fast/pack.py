@@ -346,6 +346,13 @@ def pack_controller(setup) -> tuple[EstimatorModel, UAICModel, AICModel, UKFMode
     return est, pack_uaic(ctrl.uaic, n, ukf=True), no_aic, pack_ukf(ctrl.settings, alpha, n, m)
 
 
+def pack_plant_robot(setup) -> RobotModel:  # noqa: ANN001
+    """The arm the plant integrates: the controller's (``LoopModel.robot``), but with gravity
+    when compensated from the encoders (:func:`ftaic.plants.gravity.plant_robot`). Passed
+    beside the model, not in it: a field more in the model slowed the planar loop."""
+    return pack_robot(plant_robot(setup.scenario.robot, setup.robot))
+
+
 def pack_model(setup, fdi_mode: str, split: int, sweep: np.ndarray) -> LoopModel:  # noqa: ANN001
     """The whole loop's model for ``setup`` run in ``fdi_mode``."""
     s, robot, ctrl = setup.scenario, setup.robot, setup.controller
@@ -362,7 +369,6 @@ def pack_model(setup, fdi_mode: str, split: int, sweep: np.ndarray) -> LoopModel
     return LoopModel(
         config=config,
         robot=pack_robot(robot),
-        plant_robot=pack_robot(plant_robot(s.robot, robot)),
         sensors=pack_sensors(setup.sensors, s.sensors.camera.distortion),
         faults=fault_table(setup.sensors.faults, n, m),
         camera=pack_observation(ctrl.camera, n, m),

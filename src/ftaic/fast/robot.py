@@ -145,16 +145,18 @@ def gravity_into(robot, chain_work, q, tau):
 
 
 @hot
-def servo_torque_into(robot, chain_work, y, servo_q, u_applied, u_plant):
+def servo_torque_into(robot, chain_work, y, held, u, gravity):
     """The torque of a plant compensated from the encoders (:mod:`ftaic.plants.gravity`):
-    ŷ_q ← y_q on each finite channel of the reading ``y`` (into ``servo_q``), then
-    u_plant = u_{k−d} + G(ŷ_q) (``robot`` the arm with gravity)."""
-    for j in range(servo_q.shape[0]):
+    ŷ_q ← y_q on each finite channel of the reading ``y`` (ŷ_q: the first n entries of the
+    freeze memory's last row), then u ← u_{k−d} + G(ŷ_q) in place (``robot`` the arm with
+    gravity, ``gravity`` (n,) scratch for G)."""
+    n, servo = u.shape[0], held.shape[0] - 1
+    for j in range(n):
         if math.isfinite(y[j]):
-            servo_q[j] = y[j]
-    gravity_into(robot, chain_work, servo_q, u_plant)
-    for j in range(u_plant.shape[0]):
-        u_plant[j] += u_applied[j]
+            held[servo, j] = y[j]
+    gravity_into(robot, chain_work, held[servo, :n], gravity)
+    for j in range(n):
+        u[j] += gravity[j]
 
 
 @hot

@@ -151,8 +151,7 @@ class UKFWork(NamedTuple):
 
 
 class Workspace(NamedTuple):
-    """All of a trial's scratch; ``gp_k`` holds the GP's kernel values (N,), ``u_plant`` the
-    torque the plant integrates when the servo adds G(ŷ_q) (n,)."""
+    """All of a trial's scratch; ``gp_k`` holds the GP's kernel values (N,)."""
 
     gp_k: np.ndarray
     chain: ChainWork
@@ -165,7 +164,6 @@ class Workspace(NamedTuple):
     action: ActionWork
     fe: FreeEnergyWork
     ukf: UKFWork
-    u_plant: np.ndarray
 
 
 @njit(cache=True)
@@ -253,5 +251,4 @@ def make_workspace(n, m, N, chain_joints):
         action,
         fe,
         ukf_work(n, D),
-        np.empty(n),
     )
