@@ -22,6 +22,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ftaic import metrics  # noqa: E402
+from ftaic.calibration import calibration_for  # noqa: E402
 from ftaic.diagnosis.evaluation import diagnose_faults, false_alarms  # noqa: E402
 from ftaic.fast.driver import run_batch_fast  # noqa: E402
 from ftaic.gp import GPSettings, fitted_camera_model  # noqa: E402
@@ -109,15 +110,20 @@ def scaled_distortion_changes() -> dict:
     return {"sensors": {"camera": {"distortion": list(k)}}}
 
 
-def scenarios(changes: dict | None = None, label: str = "shipped") -> None:
+def scenarios(changes: dict | None = None, label: str = "shipped",
+              calibrated_as: dict | None = None) -> None:  # fmt: skip
     """The three scenarios over 20 seeds, with and without recovery; ``changes`` applied to
-    each (``label`` names them in the output)."""
+    each (``label`` names them in the output); ``calibrated_as``: run with the calibration
+    of the scenario with these changes instead of its own."""
     for which in ("healthy", "encoder_fault", "camera_fault"):
         for recovery in ("channel", "none"):
             if which == "healthy" and recovery == "none":
                 continue
             s = scenario(f"panda_{which}", {"fdi": {"recovery": recovery}} | (changes or {}))
-            batch = run_batch_fast(prepared_setup(s), SEEDS, record=("q", "mu_q", "y_q"))
+            setup = prepared_setup(s)
+            if calibrated_as is not None:
+                setup = build_run(s).with_calibration(calibration_for(s.updated(calibrated_as)))
+            batch = run_batch_fast(setup, SEEDS, record=("q", "mu_q", "y_q"))
             runs = [batch.trial(i) for i in range(len(SEEDS))]
             out: dict = {
                 "scenario": s.name,
@@ -136,8 +142,8 @@ def scenarios(changes: dict | None = None, label: str = "shipped") -> None:
                 out |= {
                     "detected": sum(d.status == "detected" for d in diagnoses),
                     "isolated_correctly": sum(bool(d.isolation_correct) for d in diagnoses),
-                    "delay_median_s": float(np.median(delays)),
-                    "delay_range_s": [min(delays), max(delays)],
+                    "delay_median_s": float(np.median(delays)) if delays else None,
+                    "delay_range_s": [min(delays), max(delays)] if delays else None,
                     "belief_rmse_after_fault_max_rad": float(rmse.max()),
                     "belief_rmse_after_fault_median_rad": float(np.median(rmse.max(axis=1))),
                 }
@@ -186,4 +192,7 @@ if __name__ == "__main__":
         scenarios(changes, "scaled_distortion")
     if "gravity_encoders" in parts:  # issue #15 item 5: G computed from the measured encoders
         scenarios(label="gravity_true_angles")
-        scenarios({"robot": {"gravity_compensation_from": "encoders"}}, "gravity_encoders")
+        encoders = {"robot": {"gravity_compensation_from": "encoders"}}
+        scenarios(encoders, "gravity_encoders")
+        true_angles = {"robot": {"gravity_compensation_from": "true_angles"}}
+        scenarios(encoders, "gravity_encoders_true_angle_calibration", true_angles)

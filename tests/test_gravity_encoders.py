@@ -10,7 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-pin = pytest.importorskip("pinocchio", reason="the Panda needs the panda extra: pip install 'ftaic[panda]'")
+pin = pytest.importorskip(
+    "pinocchio", reason="the Panda needs the panda extra: pip install 'ftaic[panda]'"
+)
 
 from ftaic.diagnosis.calibration import calibration_key  # noqa: E402
 from ftaic.errors import ConfigError  # noqa: E402
