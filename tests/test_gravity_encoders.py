@@ -162,3 +162,24 @@ def test_the_mujoco_plant_and_the_step_loop_compensate_from_the_encoders():
     free = MujocoPlant.for_robot(setup.robot, 0.001, "semi_implicit")
     with pytest.raises(ConfigError, match="needs a plant with gravity"):
         step_loop(on_mujoco, UAICStepper.from_scenario(on_mujoco), free)
+
+
+def test_a_missing_reading_holds_the_last_finite_one():
+    """ŷ_q: q_0 before any reading, then each finite channel of the step's reading; a NaN
+    channel (a dropout) keeps the last finite value, so G is taken there."""
+    from ftaic.plants.gravity import encoder_gravity
+
+    s = load_panda("healthy").updated(ENCODERS)
+    q0 = np.asarray(s.robot.q0)[None]
+    servo = encoder_gravity(s.robot, make_robot("panda", gravity_compensation=True), q0)
+    assert servo is not None
+    nothing = np.full_like(q0, np.nan)
+    np.testing.assert_allclose(servo.torque(nothing), independent_gravity(q0), atol=1e-12)
+    first = q0 + 0.1
+    np.testing.assert_allclose(servo.torque(first), independent_gravity(first), atol=1e-12)
+    missing = first + 0.2
+    missing[0, [1, 3]] = np.nan
+    held = np.where(np.isnan(missing), first, missing)
+    np.testing.assert_allclose(servo.torque(missing), independent_gravity(held), atol=1e-12)
+    np.testing.assert_array_equal(servo.held, held)
+    assert encoder_gravity(load_panda("healthy").robot, servo.robot, q0) is None
