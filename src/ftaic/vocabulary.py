@@ -51,6 +51,9 @@ PlantEngine = Literal["internal", "mujoco"]
 ObstacleShape = Literal["box", "sphere"]
 #: plant.calibrate_on: the detector's calibration on the scenario's plant or on the model's
 CalibrationPlant = Literal["plant", "model"]
+#: robot.gravity_compensation_from: the angles the torque interface's G(q) is computed at, the
+#: true ones (the plant without gravity) or the encoders' readings (docs/panda.md#gravity-compensation-from-the-encoders)
+GravitySource = Literal["true_angles", "encoders"]
 #: a campaign variant's kind, the onset and channels of its faults, its static thresholds
 VariantKind = Literal["scenario", "ukf"]
 FaultOnset = Literal["moving_or_rest"]

@@ -126,6 +126,8 @@ def calibration_key(s: Scenario) -> str:
     else:  # a preset's key as before the URDF fields existed: its caches stay valid
         for name in URDF_FIELDS:
             data["robot"].pop(name)
+    if s.robot.gravity_compensation_from == "true_angles":  # as before the field existed
+        data["robot"].pop("gravity_compensation_from")
     on_model = s.plant.engine == "internal" or s.plant.calibrate_on == "model"
     if on_model:  # the key as before [plant] existed: caches stay valid
         data.pop("plant")

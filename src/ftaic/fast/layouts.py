@@ -233,7 +233,8 @@ FDI_OFF, FDI_MONITOR, FDI_TEST, FDI_ON = 0, 1, 2, 3
 class LoopConfig(NamedTuple):
     """Sizes and the run's scalars: joints n, camera coordinates m, steps, Δt, control
     delay, integrator and estimator codes, FDI mode, the streamed summary's split step
-    (healthy before it), whether F is evaluated."""
+    (healthy before it), whether F is evaluated, whether the plant's torque adds the
+    servo's G(ŷ_q) (gravity compensated from the encoders, :mod:`ftaic.plants.gravity`)."""
 
     n: int
     m: int
@@ -245,10 +246,12 @@ class LoopConfig(NamedTuple):
     fdi_mode: int
     split: int
     free_energy: bool
+    gravity_from_encoders: bool
 
 
 class LoopModel(NamedTuple):
-    """Everything constant over a batch of trials."""
+    """Everything constant over a batch of trials (the arm the plant integrates is passed
+    beside it: :func:`ftaic.fast.pack.pack_plant_robot`)."""
 
     config: LoopConfig
     robot: RobotModel
@@ -270,11 +273,14 @@ class LoopModel(NamedTuple):
 
 
 class PlantState(NamedTuple):
-    """The simulated arm and what its sensors' faults hold."""
+    """The simulated arm, what its sensors' faults hold, and in the last row of ``held`` the
+    servo's last finite encoder reading ŷ_q (its gravity compensation from the encoders). A
+    row, not a field: a first version with a field more here, a buffer more in the work space
+    and the plant's robot in the model made the paper run 1.2 times as long."""
 
     q: np.ndarray  # (n,) true joint angles
     dq: np.ndarray  # (n,)
-    held: np.ndarray  # (F, max(n, m)) what each freeze holds
+    held: np.ndarray  # (F + 1, max(n, m)) what each freeze holds; the last row ŷ_q (n first)
     held_set: np.ndarray  # (F,) int64: 1 once the freeze has taken its value
 
 

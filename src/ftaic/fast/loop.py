@@ -7,7 +7,9 @@ UKF) and detector, as a short sequence of the functions of :mod:`ftaic.fast` (tw
 2. the controlling estimator predicts and takes its innovation (:func:`controller_prepare`);
 3.–4. the detector tests, isolates and recovers (:func:`~ftaic.fast.fdi.fdi_step`);
 5. the estimator updates its belief and acts (:func:`controller_update`);
-6. the plant integrates step k under the delayed command (:func:`~ftaic.fast.robot.plant_step`);
+6. the plant integrates step k under the delayed command (:func:`~ftaic.fast.robot.plant_step`),
+   plus the servo's G(ŷ_q) when gravity is compensated from the encoders
+   (:func:`~ftaic.fast.robot.servo_torque_into`);
 7. the step is recorded (:func:`record_step`).
 
 The hot loop allocates nothing (``ftaic.jit.hot``); :func:`run_batch_kernel` allocates a
@@ -40,7 +42,7 @@ from ftaic.fast.layouts import (
     TrialOutputs,
     TrialState,
 )
-from ftaic.fast.robot import plant_step
+from ftaic.fast.robot import plant_step, servo_torque_into
 from ftaic.fast.sensors import read_sensors_into
 from ftaic.fast.uaic import (
     action_update_into,
@@ -197,9 +199,10 @@ def record_step(out, k, plant, mu, u, y, F, residual):
 
 
 @hot_loop
-def trial_steps(model, state, work, out, k_begin, k_end, noise, fault_noise):
+def trial_steps(model, plant_robot, state, work, out, k_begin, k_end, noise, fault_noise):
     """Steps [k_begin, k_end) of one trial; ``noise``/``fault_noise`` rows are the steps'
-    standard-normal draws from k_begin (``fault_noise``: one row when no fault needs it)."""
+    standard-normal draws from k_begin (``fault_noise``: one row when no fault needs it);
+    ``plant_robot`` the arm the plant integrates (:func:`ftaic.fast.pack.pack_plant_robot`)."""
     cfg, plant, ctrl = model.config, state.plant, state.controller
     last = fault_noise.shape[0] - 1
     ukf = cfg.estimator != ESTIMATOR_UAIC and cfg.estimator != ESTIMATOR_AIC
@@ -221,9 +224,11 @@ def trial_steps(model, state, work, out, k_begin, k_end, noise, fault_noise):
         F = decide_step(model, state, work, out, k, model.goals[k])  # 2.–5.
         u = work.action.u_applied
         record_step(out.trajectory, k, plant, ctrl.mu, u, work.sensor.y, F, residual)  # 7.
-        plant_step(
-            model.robot, work.chain, cfg.integrator, model.blocked[k], plant.q, plant.dq, u, cfg.dt
-        )  # 6.
+        if cfg.gravity_from_encoders:  # u_{k−d} + G(ŷ_q), after the record's u_{k−d}
+            servo_torque_into(plant_robot, work.chain, work.sensor.y, plant.held, u,
+                              work.action.u_ff)  # fmt: skip
+        plant_step(plant_robot, work.chain, cfg.integrator, model.blocked[k], plant.q,
+                   plant.dq, u, cfg.dt)  # 6.  # fmt: skip
 
 
 @inlined
@@ -271,13 +276,13 @@ def new_workspace(model):
 
 
 @njit(cache=True, nogil=True)
-def run_batch_kernel(model, state, out, k_begin, k_end, noise, fault_noise):
+def run_batch_kernel(model, plant_robot, state, out, k_begin, k_end, noise, fault_noise):
     """Steps [k_begin, k_end) of trials one after another, without the GIL (the driver runs
     chunks in threads); every leading axis of ``state``, ``out`` and the noise is the trial."""
     for b in range(noise.shape[0]):
         work = new_workspace(model)
-        trial_steps(model, trial_state(state, b), work, trial_outputs(out, b), k_begin, k_end,
-                    noise[b], fault_noise[b])  # fmt: skip
+        trial_steps(model, plant_robot, trial_state(state, b), work, trial_outputs(out, b),
+                    k_begin, k_end, noise[b], fault_noise[b])  # fmt: skip
 
 
 STEP_OK, STEP_BAD_GOAL, STEP_BAD_PRECISION, STEP_NOT_FINITE = 0, 1, 2, 3

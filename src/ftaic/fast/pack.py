@@ -39,6 +39,7 @@ from ftaic.fast.layouts import (
     UAICModel,
     UKFModel,
 )
+from ftaic.plants.gravity import compensates_from_encoders, plant_robot
 from ftaic.sensors.injection import fault_table
 
 #: every field of the settings the packers read → the LoopModel field it is packed into
@@ -345,6 +346,13 @@ def pack_controller(setup) -> tuple[EstimatorModel, UAICModel, AICModel, UKFMode
     return est, pack_uaic(ctrl.uaic, n, ukf=True), no_aic, pack_ukf(ctrl.settings, alpha, n, m)
 
 
+def pack_plant_robot(setup) -> RobotModel:  # noqa: ANN001
+    """The arm the plant integrates: the controller's (``LoopModel.robot``), but with gravity
+    when compensated from the encoders (:func:`ftaic.plants.gravity.plant_robot`). Passed
+    beside the model, not in it: a field more in the model slowed the planar loop."""
+    return pack_robot(plant_robot(setup.scenario.robot, setup.robot))
+
+
 def pack_model(setup, fdi_mode: str, split: int, sweep: np.ndarray) -> LoopModel:  # noqa: ANN001
     """The whole loop's model for ``setup`` run in ``fdi_mode``."""
     s, robot, ctrl = setup.scenario, setup.robot, setup.controller
@@ -356,6 +364,7 @@ def pack_model(setup, fdi_mode: str, split: int, sweep: np.ndarray) -> LoopModel
         n, m, setup.n_steps, float(s.simulation.dt), int(s.simulation.control_delay_steps),
         V.code("integrator", s.simulation.integrator), controller_code(ctrl),
         V.code("fdi_mode", fdi_mode), int(split), bool(free_energy),
+        compensates_from_encoders(s.robot),
     )  # fmt: skip
     return LoopModel(
         config=config,

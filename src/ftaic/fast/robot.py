@@ -145,6 +145,21 @@ def gravity_into(robot, chain_work, q, tau):
 
 
 @hot
+def servo_torque_into(robot, chain_work, y, held, u, gravity):
+    """The torque of a plant compensated from the encoders (:mod:`ftaic.plants.gravity`):
+    ŷ_q ← y_q on each finite channel of the reading ``y`` (ŷ_q: the first n entries of the
+    freeze memory's last row), then u ← u_{k−d} + G(ŷ_q) in place (``robot`` the arm with
+    gravity, ``gravity`` (n,) scratch for G)."""
+    n, servo = u.shape[0], held.shape[0] - 1
+    for j in range(n):
+        if math.isfinite(y[j]):
+            held[servo, j] = y[j]
+    gravity_into(robot, chain_work, held[servo, :n], gravity)
+    for j in range(n):
+        u[j] += gravity[j]
+
+
+@hot
 def plant_step(robot, chain_work, integrator, blocked, q, dq, u_applied, dt):
     """The plant over step k: the ``block`` disturbance holds the arm (q̇ = 0, q kept),
     else one integrator step with the applied torque."""
