@@ -296,7 +296,10 @@ class MujocoPlant:
         total, wrench = np.zeros(3), np.empty(6)
         for i in range(d.ncon):
             mj.mj_contactForce(self.model, d, i, wrench)
-            total += d.contact[i].frame.reshape(3, 3).T @ wrench[:3]  # contact frame → world
+            # in the contact frame, whose normal points from geom1 to geom2: one orientation
+            # for every contact whichever of the pair is the arm (an obstacle has contype 0)
+            sign = 1.0 if self.model.geom_contype[d.contact[i].geom1] == 0 else -1.0
+            total += sign * (d.contact[i].frame.reshape(3, 3).T @ wrench[:3])  # contact → world
         return float(np.linalg.norm(total))
 
     def forward_dynamics(self, q: Array, dq: Array, u: Array) -> Array:
