@@ -8,7 +8,8 @@ scenarios); the Panda's scenarios on MuJoCo with its model exact and ±10 % off
 (``model_error``), the URDF arms on MuJoCo (``mujoco_arms``), and the UR5 on MuJoCo with the
 authors' explicit Euler on the controller's side (``integrators``), all through the step API with
 the internal plant's calibration (a few minutes each), and the UR5 running into an obstacle
-on MuJoCo (``obstacles``, about 2 min).
+on MuJoCo (``obstacles``, about 2 min); the largest |u|/τ̄ of the nine Panda, UR5 and xArm7
+scenarios over 20 seeds, FDI on (``torque_limits``, one calibration per arm).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from ftaic.fast.driver import run_batch_fast
 from ftaic.robots import robot_from_section
 from ftaic.robots.urdf import critically_damped_pd
 from ftaic.scenario import load_scenario
-from ftaic.sim.build import build_run
+from ftaic.sim.build import build_run, torque_limit
 from ftaic.sim.closed_loop import prepared_setup
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -146,6 +147,15 @@ def obstacle_row(name: str = "ur5_obstacle") -> dict:
             "end_error_max_rad": max(float(np.abs(r.goal[-1] - r.q[-1]).max()) for r in runs)}  # fmt: skip
 
 
+def torque_limit_row(name: str) -> dict:
+    """The largest |u_i|/τ̄_i per joint over 20 seeds of a shipped scenario (docs/urdf.md#torque-limits)."""
+    s = load_scenario(ROOT / "scenarios" / f"{name}.toml")
+    setup = prepared_setup(s)
+    batch = run_batch_fast(setup, SEEDS, record=("u",))
+    ratio = np.abs(batch.u).max(axis=(0, 1)) / torque_limit(s, setup.robot)
+    return {"scenario": name, "peak_u_over_limit": [round(float(x), 3) for x in ratio]}
+
+
 def main(parts: list[str]) -> None:
     warnings.filterwarnings("ignore")
     for arm in [p for p in parts if p in ("ur5", "xarm7")]:
@@ -170,7 +180,12 @@ def main(parts: list[str]) -> None:
 
     if "obstacles" in parts:
         print(json.dumps(obstacle_row()), flush=True)
+    if "torque_limits" in parts:
+        for arm in ("panda", "ur5", "xarm7"):
+            for which in ("healthy", "encoder_fault", "camera_fault"):
+                print(json.dumps(torque_limit_row(f"{arm}_{which}")), flush=True)
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:] or ["ur5", "xarm7", "model_error", "mujoco_arms", "integrators", "obstacles"])
+    main(sys.argv[1:] or ["ur5", "xarm7", "model_error", "mujoco_arms", "integrators", "obstacles",
+                          "torque_limits"])

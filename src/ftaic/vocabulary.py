@@ -54,6 +54,9 @@ CalibrationPlant = Literal["plant", "model"]
 #: robot.gravity_compensation_from: the angles the torque interface's G(q) is computed at, the
 #: true ones (the plant without gravity) or the encoders' readings (docs/panda.md#gravity-compensation-from-the-encoders)
 GravitySource = Literal["true_angles", "encoders"]
+#: robot.torque_limits given by name: the model's own effort limits (a URDF's, the Panda's;
+#: none for the planar presets) or none (docs/urdf.md#torque-limits)
+TorqueLimitSource = Literal["model", "none"]
 #: a campaign variant's kind, the onset and channels of its faults, its static thresholds
 VariantKind = Literal["scenario", "ukf"]
 FaultOnset = Literal["moving_or_rest"]

@@ -36,7 +36,7 @@ from ftaic.baselines.ukf import UKF, UKFSettings, nis_threshold
 from ftaic.diagnosis import decision as shared
 from ftaic.diagnosis.fdi import FDIStep
 from ftaic.diagnosis.residual_test import TestOutcome
-from ftaic.inference.base import StepDiagnostics
+from ftaic.inference.base import StepDiagnostics, saturated_action
 from ftaic.inference.pid import integral_update, pid_action
 from ftaic.robots.base import Array
 from ftaic.vocabulary import NO_SENSOR, WHOLE_SENSOR
@@ -131,7 +131,7 @@ class UKFController:
         x_post = np.stack([f.x for f in state.filters])
         error = goal - x_post[:, :n]
         iota = integral_update(state.iota, error, self.dt, pid)
-        u = pid_action(error, -x_post[:, n:], iota, pid)
+        u = saturated_action(pid_action(error, -x_post[:, n:], iota, pid), self.uaic.torque_limit)
         u_hist = np.concatenate([u[:, None, :], state.u_hist[:, :-1, :]], axis=1)
         new = replace(state, mu_x=x_post, mu_u=u, iota=iota, u_hist=u_hist, started=True)
         nan = np.full(innov.residual.shape, np.nan)

@@ -38,6 +38,7 @@ def check_consistency(s: Scenario, source: str) -> None:
     _check_gravity_source(s, source)
     n, m = robot_dims(s.robot)
     _check_run(s, source, n)
+    _check_torque_limits(s, source, n)
     _check_precisions(s, source, n, m)
     _check_pid(s, source, n)
     _check_action(s, source, n)
@@ -99,6 +100,19 @@ def _check_gravity_source(s: Scenario, source: str) -> None:
         _fail(source, "robot.gravity_compensation_from", robot.gravity_compensation_from,
               "expected it only with robot.gravity_compensation = true (set that, or remove "
               "gravity_compensation_from)")  # fmt: skip
+
+
+def _check_torque_limits(s: Scenario, source: str, n: int) -> None:
+    """Limits given as numbers: one per joint, each > 0 (inf: that joint unlimited)."""
+    limits = s.robot.torque_limits
+    if isinstance(limits, str):
+        return
+    if len(limits) != n:
+        _fail(source, "robot.torque_limits", limits,
+              f"expected {n} values (one per joint), 'model' or 'none'")  # fmt: skip
+    if not all(x > 0 for x in limits):
+        _fail(source, "robot.torque_limits", limits,
+              "expected every limit > 0 (N·m); use inf for a joint without one")  # fmt: skip
 
 
 def _check_run(s: Scenario, source: str, n: int) -> None:

@@ -51,6 +51,7 @@ from ftaic.vocabulary import (
     RobotModelName,
     SensorName,
     TestName,
+    TorqueLimitSource,
 )
 
 #: every test, the default of ``fdi.tests``
@@ -113,6 +114,13 @@ class RobotSection(Section):
         "(the plant is the arm without gravity) or encoders (the plant has gravity and the "
         "interface adds G(y_q) of the step's encoder reading, faults included; "
         "docs/panda.md#gravity-compensation-from-the-encoders)",
+    )
+    torque_limits: TorqueLimitSource | Vector = Field(
+        default="model",
+        description="the largest |u| the torque interface passes, per joint (N·m): model (the "
+        "URDF's effort limits, the Panda's; none for the planar presets), none, or one "
+        "number per joint; the action μ_u is saturated there in every path "
+        "(docs/urdf.md#torque-limits)",
     )
     q0: Vector = Field(
         default_factory=lambda: [-math.pi / 2, 0.0],

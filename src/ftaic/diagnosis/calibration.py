@@ -128,6 +128,8 @@ def calibration_key(s: Scenario) -> str:
             data["robot"].pop(name)
     if s.robot.gravity_compensation_from == "true_angles":  # as before the field existed
         data["robot"].pop("gravity_compensation_from")
+    if s.robot.torque_limits == "model":  # as before the field existed (no shipped run
+        data["robot"].pop("torque_limits")  # reached its arm's limits: docs/urdf.md#torque-limits)
     on_model = s.plant.engine == "internal" or s.plant.calibrate_on == "model"
     if on_model:  # the key as before [plant] existed: caches stay valid
         data.pop("plant")

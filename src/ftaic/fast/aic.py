@@ -5,7 +5,7 @@ the AIC functions of :mod:`ftaic.inference.free_energy`): generalised motions
 
 from __future__ import annotations
 
-from ftaic.fast.uaic import log_det_all, log_det_term, quadratic_term
+from ftaic.fast.uaic import log_det_all, log_det_term, quadratic_term, saturate_into
 from ftaic.jit import hot
 
 
@@ -58,9 +58,11 @@ def aic_belief_update(aic, mu, mu_pp, work, dt):
 @hot
 def aic_action_update(aic, u, work, dt):
     r"""The AIC's action law, Eq. (8): :math:`u \leftarrow u - \Delta t\,\kappa_a\,\partial F/\partial u`
-    with ∂F/∂u by the chain rule (:func:`aic_gradients_into`)."""
+    with ∂F/∂u by the chain rule (:func:`aic_gradients_into`), within the effort limits
+    (:func:`~ftaic.fast.uaic.saturate_into`)."""
     for i in range(u.shape[0]):
         u[i] = u[i] - dt * aic.kappa_a * work.du[i]
+    saturate_into(u, aic.torque_limit)
 
 
 @hot

@@ -139,7 +139,8 @@ class EstimatorModel(NamedTuple):
 
 class UAICModel(NamedTuple):
     """f* (the PID on the beliefs), the action's precision P_u and step κ_u (inf: μ_u is the
-    optimum), and the action prior p(u) (code of :data:`ftaic.vocabulary.ACTION_PRIORS`)."""
+    optimum), the action prior p(u) (code of :data:`ftaic.vocabulary.ACTION_PRIORS`) and
+    the effort limits τ̄ (∞: none)."""
 
     kp: np.ndarray  # (n, n)
     kd: np.ndarray  # (n, n)
@@ -151,15 +152,18 @@ class UAICModel(NamedTuple):
     action_prior: int
     prior_precision: np.ndarray  # (n,)
     prior_u: np.ndarray  # (n,)
+    torque_limit: np.ndarray  # (n,)
 
 
 class AICModel(NamedTuple):
-    """The standard AIC's step sizes and the precisions of its model prediction errors."""
+    """The standard AIC's step sizes, the precisions of its model prediction errors and the
+    effort limits τ̄ (∞: none)."""
 
     kappa_mu: float
     kappa_a: float
     prec_mu: np.ndarray  # (n,)
     prec_mu_p: np.ndarray  # (n,)
+    torque_limit: np.ndarray  # (n,)
 
 
 class UKFModel(NamedTuple):

@@ -209,7 +209,7 @@ def pack_estimator(settings) -> EstimatorModel:  # noqa: ANN001 - an EstimatorSe
 
 
 def pack_uaic(settings, n: int, ukf: bool = False) -> UAICModel:  # noqa: ANN001
-    """f*'s gains, P_u, κ_u and the action prior of a UAICSettings (``ukf``: the UKF
+    """f*'s gains, P_u, κ_u, the action prior and τ̄ of a UAICSettings (``ukf``: the UKF
     baseline's u = f*, no prior and κ_u = ∞)."""
     pid, prior = settings.pid, None if ukf else settings.action_prior
     kind = "none" if prior is None else prior.kind
@@ -225,15 +225,28 @@ def pack_uaic(settings, n: int, ukf: bool = False) -> UAICModel:  # noqa: ANN001
         V.code("action_prior", kind),
         zeros if prior is None else np.asarray(prior.precision, dtype=float),
         zeros if prior is None or prior.u is None else np.asarray(prior.u, dtype=float),
+        packed_torque_limit(settings.torque_limit, n),
     )
 
 
+def packed_torque_limit(limit, n: int) -> np.ndarray:  # noqa: ANN001 - (n,) or None
+    """τ̄ as n finite-or-∞ floats (None: ∞ everywhere, no limit)."""
+    if limit is None:
+        return np.full(n, np.inf)
+    packed = np.asarray(limit, dtype=float).reshape(-1)
+    if packed.shape != (n,) or np.isnan(packed).any() or (packed <= 0).any():
+        raise ValueError(f"torque_limit: expected {n} limits > 0, got {packed}")
+    return packed
+
+
 def pack_aic(settings) -> AICModel:  # noqa: ANN001 - an AICSettings
+    n = len(settings.prec_mu)
     return AICModel(
         float(settings.kappa_mu),
         float(settings.kappa_a),
         np.asarray(settings.prec_mu, dtype=float),
         np.asarray(settings.prec_mu_p, dtype=float),
+        packed_torque_limit(settings.torque_limit, n),
     )
 
 
@@ -332,8 +345,9 @@ def pack_controller(setup) -> tuple[EstimatorModel, UAICModel, AICModel, UKFMode
     """The controlling estimator's layouts (the others as placeholders)."""
     ctrl, n, m = setup.controller, setup.robot.n, setup.robot.task_dim
     zn, znn = np.zeros(n), np.zeros((n, n))
-    no_uaic = UAICModel(znn, znn, znn, zn, False, np.ones(n), float("inf"), 0, zn, zn)
-    no_aic = AICModel(0.0, 0.0, zn, zn)
+    no_limit = np.full(n, np.inf)
+    no_uaic = UAICModel(znn, znn, znn, zn, False, np.ones(n), float("inf"), 0, zn, zn, no_limit)
+    no_aic = AICModel(0.0, 0.0, zn, zn, no_limit)
     no_ukf = UKFModel(np.zeros(1), np.zeros(1), 0.0, np.zeros(2 * n), np.zeros(2 * n + m),
                       np.zeros(1))  # fmt: skip
     if ctrl.kind == "uaic":

@@ -197,6 +197,19 @@ def action_update_into(uaic, robot, chain_work, mu_u, f_star, goal, dt, u_new, u
             if kind != 0:
                 grad = grad + p_ff * (mu_u[i] - u_ff)
             u_new[i] = mu_u[i] - dt * uaic.kappa_u * grad
+    saturate_into(u_new, uaic.torque_limit)
+
+
+@hot
+def saturate_into(u, limit):
+    r"""The action within the effort limits τ̄, in place:
+    :math:`u_i \leftarrow \min(\max(u_i, -\bar\tau_i), \bar\tau_i)` (∞: no limit; a NaN
+    stays NaN) (inference.base.saturated_action)."""
+    for i in range(u.shape[0]):
+        if u[i] > limit[i]:
+            u[i] = limit[i]
+        elif u[i] < -limit[i]:
+            u[i] = -limit[i]
 
 
 @hot

@@ -19,6 +19,7 @@ from ftaic.inference.base import (
     CameraModel,
     StepDiagnostics,
     camera_prediction,
+    saturated_action,
     sensory_errors,
     stacked_residual,
 )
@@ -45,6 +46,7 @@ class AICSettings:
     kappa_a: float = 500.0
     prec_mu: Array = field(default_factory=lambda: np.ones(2))
     prec_mu_p: Array = field(default_factory=lambda: np.ones(2))
+    torque_limit: Array | None = None  # τ̄ (n,) of robot.torque_limits; None: no limit
 
 
 @dataclass(frozen=True)
@@ -139,7 +141,7 @@ class AIC:
             state.mu, state.mu_p, state.mu_pp, d_mu, d_mu_p, d_mu_pp, s.dt, s.kappa_mu
         )
         du = action_gradient_aic(*errors, jac_v if use_camera else None, prec.yq, prec.ydq, prec.yv)
-        u = aic_action_update(state.u, du, s.dt, s.kappa_a)
+        u = saturated_action(aic_action_update(state.u, du, s.dt, s.kappa_a), s.torque_limit)
         # F at the updated belief (free_energy_aic)
         g_new = self.camera.mean(mu) if self.camera is not None else np.zeros_like(g_v)
         errors_new, present_new = sensory_errors(reading, mu, mu_p, g_new, use_camera)

@@ -1,4 +1,4 @@
-"""What every controller shares: the camera-model protocol, step diagnostics, stability bound."""
+"""What every controller shares: the camera-model protocol, step diagnostics, the effort limits."""
 
 from __future__ import annotations
 
@@ -48,6 +48,13 @@ class StepDiagnostics:
         if self.terms is None:
             return np.full(self.residual.shape[:-1], np.nan)
         return self.terms.total
+
+
+def saturated_action(u: Array, limit: Array | None) -> Array:
+    r"""The action within the torque interface's effort limits τ̄ (robot.torque_limits,
+    docs/urdf.md#torque-limits): :math:`u_i \leftarrow \min(\max(u_i, -\bar\tau_i), \bar\tau_i)`.
+    ``None`` or ∞: no limit. A NaN stays NaN (a fault to detect, never a limit's value)."""
+    return u if limit is None else np.clip(u, -limit, limit)
 
 
 def camera_prediction(camera: CameraModel | None, q: Array, m: int) -> tuple[Array, Array]:

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ftaic.inference.base import CameraModel, StepDiagnostics, sensory_errors
+from ftaic.inference.base import CameraModel, StepDiagnostics, saturated_action, sensory_errors
 from ftaic.inference.estimator import BeliefEstimator, EstimatorSettings, Innovation
 from ftaic.inference.free_energy import free_energy_uaic, grad_free_energy_uaic_mu_u
 from ftaic.inference.pid import PIDGains, integral_update, pid_action
@@ -64,6 +64,7 @@ class UAICSettings:
     control_delay_steps: int = 1
     integrator: str = "euler"
     action_prior: ActionPrior | None = None
+    torque_limit: Array | None = None  # τ̄ (n,) of robot.torque_limits; None: no limit
 
 
 @dataclass(frozen=True)
@@ -182,7 +183,7 @@ class UAIC:
         innov = self.prepare(state, reading) if prepared is None else prepared
         mu = self.estimator.update(innov, reading, prec)
         f_star, iota = self.goal_steering(mu, state.iota, goal)
-        mu_u = self.action(state, f_star, goal)
+        mu_u = saturated_action(self.action(state, f_star, goal), s.torque_limit)
         eps_x, eps_u = mu - innov.x_hat, mu_u - f_star
         if self.free_energy:  # F at the updated belief, term by term (free_energy_uaic)
             g_v = (

@@ -81,6 +81,12 @@ class Robot(ABC):
         (the planar arms). A URDF arm's are its file's."""
         return np.full(self.n, -np.inf), np.full(self.n, np.inf)
 
+    @property
+    def torque_limits(self) -> Array:
+        """The effort limit of each joint (N·m), (n,); ∞ for none (the planar arms). A URDF
+        arm's are its file's."""
+        return np.full(self.n, np.inf)
+
     def bias_torque(self, q: Array, dq: Array) -> Array:
         """C(q, q̇) q̇ + D q̇ + G(q), shape (..., n)."""
         c = self.coriolis_matrix(q, dq)

@@ -132,7 +132,9 @@ class PinocchioRobot(Robot):
 
     @property
     def torque_limits(self) -> Array:
-        return np.array(self._model.effortLimit)
+        """The file's effort limits (N·m); a joint whose file gives none (0) is unlimited (∞)."""
+        limits = np.array(self._model.effortLimit, dtype=float)
+        return np.where(limits > 0, limits, np.inf)
 
     # -- dynamics --------------------------------------------------------------------------
     def mass_matrix(self, q: Array) -> Array:

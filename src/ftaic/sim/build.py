@@ -140,6 +140,15 @@ def robot_key(s: Scenario) -> str:
     return f"urdf-{urdf_digest(find_urdf(r.urdf or ''))}-{r.end_effector}-{'+'.join(r.locked_joints)}"
 
 
+def torque_limit(s: Scenario, robot: Robot) -> np.ndarray | None:
+    """τ̄ of ``robot.torque_limits``, one per joint (∞: none); None when no joint has one."""
+    given = s.robot.torque_limits
+    if given == "none":
+        return None
+    limits = robot.torque_limits if given == "model" else np.asarray(given, dtype=float)
+    return None if np.all(np.isinf(limits)) else limits
+
+
 def build_controller(
     s: Scenario, robot: Robot, camera: CameraModel | None, free_energy: bool = True
 ) -> UAIC | AIC:
@@ -156,6 +165,7 @@ def build_controller(
                 kappa_a=c.kappa_a,
                 prec_mu=prior,
                 prec_mu_p=prior.copy(),
+                torque_limit=torque_limit(s, robot),
             ),
             camera,
         )
@@ -189,6 +199,7 @@ def build_controller(
         control_delay_steps=s.simulation.control_delay_steps,
         integrator=s.simulation.integrator,
         action_prior=action_prior,
+        torque_limit=torque_limit(s, robot),
     )
     return UAIC(settings, camera, robot, free_energy=free_energy)
 
