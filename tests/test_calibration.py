@@ -56,11 +56,12 @@ OTHER_VALUES: dict[str, Any] = {
 }
 #: a URDF arm's fields: a planar base takes none of them (test_the_key_changes_with_a_urdf_field;
 #: plant.engine = "mujoco", its model error and obstacles need a URDF arm: tests/test_mujoco_plant.py
-#: and tests/test_obstacles.py key them)
+#: and tests/test_obstacles.py key them; the camera's placement needs a 3-D arm: keyed in
+#: test_the_key_changes_with_a_camera_placement)
 URDF_LEAVES = ("robot.urdf", "robot.end_effector", "robot.locked_joints", "robot.armature",
                "plant.engine", "plant.model_error.mass", "plant.model_error.inertia",
                "plant.model_error.damping", "plant.model_error.seed", "plant.calibrate_on",
-               "obstacles")  # fmt: skip
+               "obstacles", "sensors.camera.position", "sensors.camera.rpy")  # fmt: skip
 #: leaves whose other value needs another field changed with it: gravity from the encoders
 #: needs robot.gravity_compensation = true (tests/test_gravity_encoders.py keys it)
 COMPANION_LEAVES = ("robot.gravity_compensation_from",)
@@ -189,6 +190,14 @@ def test_the_key_ignores(path):
     assert calibration_key(changed(path)) == calibration_key(base_scenario())
 
 
+def ur5_base() -> Scenario:
+    """The base scenario on the UR5 (a URDF arm, a 3-D camera)."""
+    arm = {"model": "urdf", "urdf": "ur5_robot", "end_effector": "tool0", "q0": [0.0] * 6,
+           "dq0": [0.0] * 6}  # fmt: skip
+    sized = {"targets": [{"t": 0.0, "q": [0.1] * 6}], "controller": {"precision": {"prior": 0.1}}}
+    return base_scenario().updated({"robot": arm, **sized})
+
+
 @pytest.mark.parametrize(
     ("field", "value"),
     [("urdf", "ur5_joint_limited_robot"), ("end_effector", "ee_link"), ("armature", 0.2)],
@@ -198,10 +207,7 @@ def test_the_key_changes_with_a_urdf_field(field, value, tmp_path):
     pytest.importorskip("pinocchio", reason="URDF arms need the panda extra")
     from ftaic.robots.urdf import find_urdf
 
-    arm = {"model": "urdf", "urdf": "ur5_robot", "end_effector": "tool0", "q0": [0.0] * 6,
-           "dq0": [0.0] * 6}  # fmt: skip
-    sized = {"targets": [{"t": 0.0, "q": [0.1] * 6}], "controller": {"precision": {"prior": 0.1}}}
-    base = base_scenario().updated({"robot": arm, **sized})
+    base = ur5_base()
     assert calibration_key(base.updated({"robot": {field: value}})) != calibration_key(base)
     copy = tmp_path / "arm.urdf"
     copy.write_text(find_urdf("ur5_robot").read_text())
@@ -209,6 +215,18 @@ def test_the_key_changes_with_a_urdf_field(field, value, tmp_path):
     key = calibration_key(mine)
     copy.write_text(copy.read_text().replace('name="ur5"', 'name="ur5b"', 1))
     assert calibration_key(mine) != key  # the same path, another content
+
+
+def test_the_key_changes_with_a_camera_placement():
+    """A camera's position and rpy change its readings, so the calibration: each is keyed
+    (left out, neither is in the key: the key from before the fields existed)."""
+    pytest.importorskip("pinocchio", reason="URDF arms need the panda extra")
+    base = ur5_base()
+    keys = {calibration_key(base)}
+    for change in ({"position": [0.0, 0.0, 1.0]}, {"rpy": [3.14, 0.0, 0.0]},
+                   {"position": [0.0, 0.0, 1.0], "rpy": [3.14, 0.0, 0.0]}):  # fmt: skip
+        keys.add(calibration_key(base.updated({"sensors": {"camera": change}})))
+    assert len(keys) == 4
 
 
 def test_keyed_changes_give_distinct_keys():

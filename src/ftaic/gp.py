@@ -51,12 +51,21 @@ class GPSettings:
     distortion: tuple[float, float, float] = (-1.5e-3, 5e-6, 0.0)
     restarts: int = 3
     robot_key: str = "planar2dof"
+    #: the camera's placement in the base frame (DistortedCamera); None: the base frame
+    camera_position: tuple[float, float, float] | None = None
+    camera_rpy: tuple[float, float, float] | None = None
 
     def cache_key(self) -> str:
+        """Hash of the settings, the format and scikit-learn's version; a placement left out
+        is left out of the hash too (the key as before the placement existed)."""
         import sklearn
 
+        settings = asdict(self)
+        for name in ("camera_position", "camera_rpy"):
+            if settings[name] is None:
+                settings.pop(name)
         payload = json.dumps(
-            {"settings": asdict(self), "format": GP_FORMAT_VERSION, "sklearn": sklearn.__version__},
+            {"settings": settings, "format": GP_FORMAT_VERSION, "sklearn": sklearn.__version__},
             sort_keys=True,
         )
         return hashlib.sha256(payload.encode()).hexdigest()[:20]
@@ -82,7 +91,8 @@ def training_data(robot: Robot, settings: GPSettings) -> tuple[Array, Array]:
         q = low + (high - low) * unit
     else:
         q = rng.uniform(low, high, size=(settings.n_points, robot.n))
-    camera = DistortedCamera(robot, settings.distortion)
+    camera = DistortedCamera(robot, settings.distortion, settings.camera_position,
+                             settings.camera_rpy)  # fmt: skip
     y = camera.mean(q) + settings.sigma * rng.standard_normal((settings.n_points, robot.task_dim))
     return q, y
 

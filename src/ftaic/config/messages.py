@@ -244,6 +244,10 @@ SCENARIO_HINTS: dict[str, str] = {
     "controller.action_prior.precision": _WEIGHTS,
     "controller.action_prior.u": f"a list of {_N} torques (N·m)",
     "sensors.camera.distortion": "a list of 3 numbers [K1, K2, K3]",
+    "sensors.camera.position": "a list of 3 numbers [x, y, z] (m; omit the key for the "
+    "base's origin)",
+    "sensors.camera.rpy": "a list of 3 angles [roll, pitch, yaw] (rad; omit the key for the "
+    "base's axes)",
     "sensors.camera.gp_box": "a list [low, high] of joint angles (rad)",
     "sensors.camera.rate_hz": "a frame rate in Hz > 0 (omit the key for a frame every step)",
     "robot.q0": f"a list of {_N} joint angles (rad)",

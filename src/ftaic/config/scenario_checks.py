@@ -42,6 +42,7 @@ def check_consistency(s: Scenario, source: str) -> None:
     _check_pid(s, source, n)
     _check_action(s, source, n)
     _check_camera(s, source, n)
+    _check_camera_placement(s, source, m)
     _check_targets(s, source, n)
     _check_faults(s, source, {"encoder": n, "velocity": n, "camera": m})
     _check_disturbances(s, source)
@@ -235,6 +236,17 @@ def _check_camera(s: Scenario, source: str, n: int) -> None:
                 cam.rate_hz,
                 f"expected at most 1/dt = {1 / dt:g} Hz",
             )
+
+
+def _check_camera_placement(s: Scenario, source: str, m: int) -> None:
+    """A camera placement (position, rpy) is of a 3-D arm's camera: a planar arm's is fixed."""
+    cam = s.sensors.camera
+    for name in ("position", "rpy"):
+        value = getattr(cam, name)
+        if value is not None and m != 3:
+            _fail(source, f"sensors.camera.{name}", value,
+                  f"a camera placement needs a 3-D arm (robot.model = 'panda' or 'urdf'), not "
+                  f"robot.model = {s.robot.model!r}: remove the key")  # fmt: skip
 
 
 def _check_targets(s: Scenario, source: str, n: int) -> None:

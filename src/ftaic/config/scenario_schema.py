@@ -156,6 +156,17 @@ class Camera(Section):
         description="frame rate (Hz), the reading missing between frames; omitted: a frame "
         "every step",
     )
+    position: Annotated[Vector, Field(min_length=3, max_length=3)] | None = Field(
+        default=None,
+        description="[x, y, z]: the camera frame's origin t_c in the base frame (m), a 3-D arm "
+        "only; the reading is distort(R_cᵀ (p − t_c)); omitted: the base's origin",
+    )
+    rpy: Annotated[Vector, Field(min_length=3, max_length=3)] | None = Field(
+        default=None,
+        description="[roll, pitch, yaw]: the camera frame's orientation in the base frame (rad, "
+        "as URDF: R_c = Rz(yaw) Ry(pitch) Rx(roll); optical axis z, image plane x, y), a 3-D "
+        "arm only; omitted: the base's axes",
+    )
     model: CameraModelOption = Field(
         default="gp",
         description="observation model of the controller: the fitted GP (paper) or the exact "

@@ -126,6 +126,9 @@ def calibration_key(s: Scenario) -> str:
     else:  # a preset's key as before the URDF fields existed: its caches stay valid
         for name in URDF_FIELDS:
             data["robot"].pop(name)
+    for name in ("position", "rpy"):  # a camera left at the base: the key as before
+        if data["sensors"]["camera"][name] is None:
+            data["sensors"]["camera"].pop(name)
     if s.robot.gravity_compensation_from == "true_angles":  # as before the field existed
         data["robot"].pop("gravity_compensation_from")
     on_model = s.plant.engine == "internal" or s.plant.calibrate_on == "model"

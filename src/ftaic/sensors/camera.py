@@ -76,9 +76,57 @@ def barrel_distortion_jacobian(p: Array, coefficients: tuple[float, float, float
     return jac
 
 
+def rpy_matrix(rpy: tuple[float, float, float]) -> Array:
+    """The rotation R = Rz(yaw) Ry(pitch) Rx(roll) of URDF's ``rpy = (roll, pitch, yaw)``
+    (rad): its columns are the rotated frame's axes in the parent frame."""
+    roll, pitch, yaw = rpy
+    cr, sr, cp, sp, cy, sy = (np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch),
+                              np.cos(yaw), np.sin(yaw))  # fmt: skip
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])  # fmt: skip
+
+
+def camera_frame(
+    position: tuple[float, float, float] | None, rpy: tuple[float, float, float] | None
+) -> Array:
+    """The camera's frame in the base frame as a (4, 3) array: rows 0-2 the rotation R_c
+    (:func:`rpy_matrix`), row 3 the origin t_c; omitted: the identity, zero (the base frame)."""
+    frame = np.zeros((4, 3))
+    frame[:3] = np.eye(3) if rpy is None else rpy_matrix(rpy)
+    if position is not None:
+        frame[3] = position
+    return frame
+
+
+def in_camera_frame(frame: Array, p: Array) -> Array:
+    r"""The point ``p`` (..., 3) of the base frame in the camera's ``frame``
+    (:func:`camera_frame`): :math:`p_c = R_c^\top (p - t_c)`, i.e.
+    p_c,i = Σ_j R_c,ji (p_j − t_c,j), summed over j in order (as the compiled twin does)."""
+    d = p - frame[3]
+    R = frame[:3]
+    return d[..., 0:1] * R[0] + d[..., 1:2] * R[1] + d[..., 2:3] * R[2]
+
+
+def jacobian_in_camera_frame(frame: Array, J: Array) -> Array:
+    r""":math:`R_c^\top J` of a Jacobian ``J`` (..., 3, n) of a base-frame point: row i is
+    Σ_j R_c,ji J_j, summed over j in order."""
+    R = frame[:3]
+    return (R[0][:, None] * J[..., 0:1, :] + R[1][:, None] * J[..., 1:2, :]
+            + R[2][:, None] * J[..., 2:3, :])  # fmt: skip
+
+
 @dataclass(frozen=True)
 class DistortedCamera:
-    """The noise-free camera map q ↦ distort(fk(q)), with its exact Jacobian.
+    r"""The noise-free camera map q ↦ distort(R_cᵀ (fk(q) − t_c)), with its exact Jacobian
+    ∂distort/∂p · R_cᵀ · J(q).
+
+    ``position`` t_c (m) and ``rpy`` (rad, URDF's R_c = Rz(yaw) Ry(pitch) Rx(roll)) place a
+    3-D arm's camera in the base frame (its optical axis its z, its image plane its x, y);
+    omitted, the camera frame is the base frame and the map is distort(fk(q)) as computed
+    before the placement existed (no transform is applied).
 
     Serves as the plant's camera and as an exact observation model (an alternative to the
     GP, for ablations and noise-free checks).
@@ -86,17 +134,35 @@ class DistortedCamera:
 
     robot: Robot
     distortion: tuple[float, float, float] = (-1.5e-3, 5e-6, 0.0)
+    position: tuple[float, float, float] | None = None
+    rpy: tuple[float, float, float] | None = None
 
     @property
     def dim(self) -> int:
         return self.robot.task_dim
 
+    @property
+    def placed(self) -> bool:
+        """Whether a placement is given (else the camera frame is the base frame)."""
+        return self.position is not None or self.rpy is not None
+
+    @property
+    def frame(self) -> Array:
+        """The camera frame, (4, 3): rows 0-2 R_c, row 3 t_c (:func:`camera_frame`)."""
+        return camera_frame(self.position, self.rpy)
+
+    def point(self, q: Array) -> Array:
+        """The end effector's position in the camera frame (the base frame's if unplaced)."""
+        p = self.robot.end_effector_position(q)
+        return in_camera_frame(self.frame, p) if self.placed else p
+
     def mean(self, q: Array) -> Array:
-        return barrel_distortion(self.robot.end_effector_position(q), self.distortion)
+        return barrel_distortion(self.point(q), self.distortion)
 
     def mean_and_jacobian(self, q: Array) -> tuple[Array, Array]:
-        p = self.robot.end_effector_position(q)
-        jac = matmul(
-            barrel_distortion_jacobian(p, self.distortion), self.robot.end_effector_jacobian(q)
-        )
+        p, J = self.robot.end_effector_position(q), self.robot.end_effector_jacobian(q)
+        if self.placed:
+            frame = self.frame
+            p, J = in_camera_frame(frame, p), jacobian_in_camera_frame(frame, J)
+        jac = matmul(barrel_distortion_jacobian(p, self.distortion), J)
         return barrel_distortion(p, self.distortion), jac

@@ -75,13 +75,25 @@ class RunSetup:
         return replace(self, controller=ctrl, fdi=detector)
 
 
+def placement(value: list[float] | None) -> tuple[float, float, float] | None:
+    """A ``[sensors.camera]`` position or rpy as a tuple (None when left out)."""
+    return None if value is None else tuple(value)  # type: ignore[return-value]
+
+
+def plant_camera(s: Scenario, robot: Robot) -> DistortedCamera:
+    """The exact camera map of ``[sensors.camera]``: its distortion and placement."""
+    cam = s.sensors.camera
+    return DistortedCamera(robot, tuple(cam.distortion), placement(cam.position),  # type: ignore[arg-type]
+                           placement(cam.rpy))  # fmt: skip
+
+
 def build_camera_model(s: Scenario, robot: Robot) -> CameraModel | None:
     cam = s.sensors.camera
     if not cam.enabled:
         return None
     distortion = tuple(cam.distortion)
     if cam.model == "exact":
-        return DistortedCamera(robot, distortion)  # type: ignore[arg-type]
+        return plant_camera(s, robot)
     low, high = gp_box(s, robot)
     settings = GPSettings(
         n_points=cam.gp_points,
@@ -93,6 +105,8 @@ def build_camera_model(s: Scenario, robot: Robot) -> CameraModel | None:
         distortion=distortion,  # type: ignore[arg-type]
         restarts=cam.gp_restarts,
         robot_key=robot_key(s),
+        camera_position=placement(cam.position),
+        camera_rpy=placement(cam.rpy),
     )
     model = fitted_camera_model(robot, settings)
     if cam.gp_evaluation == "table":
@@ -219,7 +233,7 @@ def schedule(s: Scenario, robot: Robot) -> tuple[SensorSuite, np.ndarray, np.nda
         sigma_q=s.sensors.encoder.sigma,
         sigma_dq=s.sensors.velocity.sigma,
         sigma_v=cam.sigma,
-        camera=DistortedCamera(robot, tuple(cam.distortion)) if cam.enabled else None,  # type: ignore[arg-type]
+        camera=plant_camera(s, robot) if cam.enabled else None,
         camera_period=camera_period(s),
         faults=faults,
     )

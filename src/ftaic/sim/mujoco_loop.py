@@ -55,6 +55,14 @@ def distorted(p: np.ndarray, coefficients: tuple[float, float, float]) -> list[f
     return [x * f, y * f, z]
 
 
+def seen_from(frame: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """:func:`ftaic.sensors.camera.in_camera_frame` of one 3-D point in Python floats (the
+    same operations): p_c,i = Σ_j R_c,ji (p_j − t_c,j), R_c = frame[:3], t_c = frame[3]."""
+    (r0, r1, r2), (t0, t1, t2) = frame[:3].tolist(), frame[3].tolist()
+    d0, d1, d2 = (x - t for x, t in zip(p.tolist(), (t0, t1, t2), strict=True))
+    return np.array([d0 * a + d1 * b + d2 * c for a, b, c in zip(r0, r1, r2, strict=True)])
+
+
 class StepSensors:
     """One trial's sensors: y_k = [q_k, q̇_k, c(p_k)] + σ z_k, then the faults active at k,
     then NaN on the camera between frames (c: the barrel distortion of the end effector's
@@ -74,11 +82,15 @@ class StepSensors:
         active = (self._table.k_start <= k) & (k < self._table.k_end)
         self._active: np.ndarray = np.asarray(active.any(axis=1))
         self._clean = np.empty(2 * n + m)
+        placed = suite.camera is not None and suite.camera.placed
+        self._frame = suite.camera.frame if placed else None  # type: ignore[union-attr]
 
     def read(self, k: int, q: np.ndarray, dq: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The stacked reading [y_q, y_q̇, y_v] of step k at (q, q̇) with the end effector at p."""
         s, n, clean = self.suite, self.n, self._clean
         clean[:n], clean[n : 2 * n] = q, dq
+        if self._frame is not None:  # the end effector in the camera frame
+            p = seen_from(self._frame, p)
         clean[2 * n :] = distorted(p, s.camera.distortion) if s.camera else np.nan
         y = clean + self._noise[k]
         if self._active[k]:
