@@ -22,7 +22,7 @@ from ftaic.fast.camera import (
 )
 from ftaic.inference.base import camera_prediction
 from ftaic.linalg import matmul
-from ftaic.sensors.camera import barrel_distortion, barrel_distortion_jacobian
+from ftaic.sensors.camera import barrel_distortion, barrel_distortion_jacobian, camera_frame
 
 from .helpers import (
     PLANAR_CAMERAS,
@@ -96,7 +96,8 @@ def test_exact_camera(q, want_jac):
     camera, _, _ = planar_camera("exact")
     _, model, work = planar()
     g, J = np.empty(2), np.empty((2, 2))
-    exact_camera_into(model, work, np.asarray(distortion()), q, want_jac, g, J)
+    exact_camera_into(model, work, np.asarray(distortion()), camera_frame(None, None), q,
+                      want_jac, g, J)  # fmt: skip
     mean, jac = camera.mean_and_jacobian(q)
     check("DistortedCamera.mean ↔ exact_camera_into", mean, g, CAMERA_TOL)
     if want_jac:

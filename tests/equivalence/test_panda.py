@@ -170,15 +170,23 @@ def test_predict_dynamics(q, dq, u, integrator):
     check("BeliefEstimator.predict ↔ predict_into [dynamics, chain]", ref, out, INTEGRATOR_TOL)
 
 
-@examples(40)
-@given(q=joint_angles(), want_jac=st.booleans())
-def test_exact_camera(q, want_jac):
-    """DistortedCamera.mean_and_jacobian ↔ exact_camera_into on the chain (the image plane
-    x, y distorted, the depth z passed through)."""
+def placements():
+    """A camera placement (position (m), rpy (rad)), either left out (None)."""
+    position = st.tuples(*[floats(-1.0, 1.0)] * 3)
+    rpy = st.tuples(*[floats(-np.pi, np.pi)] * 3)
+    return st.tuples(st.none() | position, st.none() | rpy)
+
+
+@examples(60)
+@given(q=joint_angles(), want_jac=st.booleans(), placement=placements())
+def test_exact_camera(q, want_jac, placement):
+    """DistortedCamera.mean_and_jacobian ↔ exact_camera_into on the chain (the end effector
+    in the camera frame, if placed; the image plane x, y distorted, the depth z passed
+    through)."""
     robot, model, work = arm(False)
-    camera = DistortedCamera(robot, distortion())
+    camera = DistortedCamera(robot, distortion(), *placement)
     g, J = np.empty(M), np.empty((M, N))
-    exact_camera_into(model, work, np.asarray(distortion()), q, want_jac, g, J)
+    exact_camera_into(model, work, np.asarray(distortion()), camera.frame, q, want_jac, g, J)
     mean, jac = camera.mean_and_jacobian(q)
     check("DistortedCamera.mean ↔ exact_camera_into [chain]", mean, g, KINEMATICS_TOL)
     if want_jac:
@@ -216,16 +224,18 @@ def test_gp_7d(q, want_jac):
 
 
 @examples(20)
-@given(data=st.data(), seed=st.integers(0, 2**32 - 1), steps=st.integers(1, 6))
-def test_sensor_readings(data, seed, steps):
-    """SensorRun.read ↔ read_sensors_into on the chain (the 3-D camera reading), with up
-    to three faults of any kind."""
+@given(data=st.data(), seed=st.integers(0, 2**32 - 1), steps=st.integers(1, 6),
+       placement=placements())  # fmt: skip
+def test_sensor_readings(data, seed, steps, placement):
+    """SensorRun.read ↔ read_sensors_into on the chain (the 3-D camera reading, placed or
+    not), with up to three faults of any kind."""
     from ftaic.fast.driver import _blocks
     from ftaic.seeds import FAULT_NOISE_STREAM, SENSOR_NOISE_STREAM, child_seed
 
     robot, model, work = arm(False)
     scheduled = data.draw(st.lists(faults(steps, N, M), max_size=3), label="faults")
-    suite = SensorSuite(robot, 1e-3, 1e-3, 1e-3, 4e-3, DistortedCamera(robot, distortion()),
+    camera = DistortedCamera(robot, distortion(), *placement)
+    suite = SensorSuite(robot, 1e-3, 1e-3, 1e-3, 4e-3, camera,
                         data.draw(st.integers(1, 3)), tuple(scheduled))  # fmt: skip
     run = suite.start([seed])
     sensors, table = pack_sensors(suite, distortion()), fault_table(suite.faults, N, M)

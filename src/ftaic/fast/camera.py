@@ -45,10 +45,39 @@ def barrel_distortion_into(dist, want_jac, g, J):
 
 
 @hot
-def exact_camera_into(robot, chain_work, dist, q, want_jac, g, J):
+def is_base_frame(frame):
+    """Whether the camera frame (rows 0-2 R_c, row 3 t_c) is the base frame: R_c = I, t_c = 0."""
+    for i in range(3):
+        if frame[3, i] != 0.0:
+            return False
+        for j in range(3):
+            if frame[i, j] != (1.0 if i == j else 0.0):
+                return False
+    return True
+
+
+@hot
+def camera_frame_into(frame, g, J):
+    """In place: the 3-D point g and its Jacobian J seen from the camera frame (rows 0-2 of
+    ``frame`` R_c, row 3 t_c): g ← R_cᵀ (g − t_c), J ← R_cᵀ J, each row i the sum
+    Σ_j R_c,ji (·)_j over j in order (in_camera_frame, jacobian_in_camera_frame)."""
+    d0, d1, d2 = g[0] - frame[3, 0], g[1] - frame[3, 1], g[2] - frame[3, 2]
+    for i in range(3):
+        g[i] = frame[0, i] * d0 + frame[1, i] * d1 + frame[2, i] * d2
+    for k in range(J.shape[1]):
+        f0, f1, f2 = J[0, k], J[1, k], J[2, k]
+        for i in range(3):
+            J[i, k] = frame[0, i] * f0 + frame[1, i] * f1 + frame[2, i] * f2
+
+
+@hot
+def exact_camera_into(robot, chain_work, dist, frame, q, want_jac, g, J):
     """y_v = p (1 + K1 r² + K2 r⁴ + K3 r⁶) of the end effector p(q) (DistortedCamera): the
-    planar arm's p = (x, z), or a chain's 3-D p distorted in its image plane (x, y)."""
+    planar arm's p = (x, z), or a chain's 3-D p seen from the camera frame
+    (camera_frame_into, skipped for the base frame) distorted in its image plane (x, y)."""
     end_effector_into(robot, chain_work, q, want_jac, g, J)
+    if g.shape[0] == 3 and not is_base_frame(frame):
+        camera_frame_into(frame, g, J)
     barrel_distortion_into(dist, want_jac, g, J)
 
 
@@ -198,7 +227,7 @@ def observation_model_into(cam, robot, chain_work, q, want_jac, g, J, k):
     if kind == GP or kind == GP_TABLE:
         gp_mean_and_jacobian_into(cam, q, want_jac, g, J, k)
     elif kind == EXACT_CAMERA:
-        exact_camera_into(robot, chain_work, cam.distortion, q, want_jac, g, J)
+        exact_camera_into(robot, chain_work, cam.distortion, cam.camera_frame, q, want_jac, g, J)
     else:
         fill(g, 0.0)
         for o in range(J.shape[0]):

@@ -86,7 +86,8 @@ PLANAR, CHAIN = 0, 1
 
 
 class SensorModel(NamedTuple):
-    """Noise levels, the camera's distortion (K1, K2, K3) and frame period (steps)."""
+    """Noise levels, the camera's distortion (K1, K2, K3), frame period (steps) and frame
+    in the base frame (rows 0-2 R_c, row 3 t_c; the identity and zero: the base frame)."""
 
     sigma_q: float
     sigma_dq: float
@@ -94,6 +95,7 @@ class SensorModel(NamedTuple):
     camera_on: bool
     camera_period: int
     distortion: np.ndarray  # (3,)
+    camera_frame: np.ndarray  # (4, 3)
 
 
 # -- the controller's observation model of the camera ----------------------------------
@@ -108,6 +110,7 @@ class ObservationModel(NamedTuple):
 
     kind: int
     distortion: np.ndarray  # (3,) of the exact camera map
+    camera_frame: np.ndarray  # (4, 3) of the exact camera map: rows 0-2 R_c, row 3 t_c
     x_train_t: np.ndarray  # (n, N): the inputs by joint, contiguous over the points
     alpha_t: np.ndarray  # (m, N)
     alpha_x: np.ndarray  # (m, n, N)

@@ -164,7 +164,7 @@ def pack_observation(camera, n: int, m: int) -> ObservationModel:  # noqa: ANN00
     """The controller's camera model: a TabulatedGP, a GPCameraModel, the exact
     DistortedCamera, or None."""
     from ftaic.gp import GPCameraModel, TabulatedGP
-    from ftaic.sensors.camera import DistortedCamera
+    from ftaic.sensors.camera import DistortedCamera, camera_frame
 
     exact = camera.exact if isinstance(camera, TabulatedGP) else camera
     if isinstance(camera, TabulatedGP):
@@ -172,9 +172,10 @@ def pack_observation(camera, n: int, m: int) -> ObservationModel:  # noqa: ANN00
     else:
         table = (np.zeros(2), np.ones(2), np.zeros((2, 2, m, 4)))
         kind = V.code("camera_model", "gp" if isinstance(camera, GPCameraModel) else "none")
-    distortion = np.zeros(3)
+    distortion, frame = np.zeros(3), camera_frame(None, None)
     if isinstance(camera, DistortedCamera):
         kind, distortion = V.code("camera_model", "exact"), np.asarray(camera.distortion, float)
+        frame = camera.frame
     if isinstance(exact, GPCameraModel):
         gp = (np.ascontiguousarray(exact.x_train.T), np.ascontiguousarray(exact.alpha.T),
               np.ascontiguousarray(exact.alpha_x), exact.theta, float(exact.signal_var),
@@ -182,11 +183,14 @@ def pack_observation(camera, n: int, m: int) -> ObservationModel:  # noqa: ANN00
     else:
         gp = (np.zeros((n, 1)), np.zeros((m, 1)), np.zeros((m, n, 1)), np.zeros(n), 0.0,
               np.zeros(m), np.zeros(m))  # fmt: skip
-    return ObservationModel(kind, distortion, *gp, *table)
+    return ObservationModel(kind, distortion, frame, *gp, *table)
 
 
 def pack_sensors(sensors, distortion) -> SensorModel:  # noqa: ANN001 - a SensorSuite
-    """Noise levels, the camera's distortion and frame period."""
+    """Noise levels, the camera's distortion, frame period and frame (the base frame
+    without a camera)."""
+    from ftaic.sensors.camera import camera_frame
+
     return SensorModel(
         sensors.sigma_q,
         sensors.sigma_dq,
@@ -194,6 +198,7 @@ def pack_sensors(sensors, distortion) -> SensorModel:  # noqa: ANN001 - a Sensor
         sensors.camera is not None,
         sensors.camera_period,
         np.asarray(distortion, dtype=float),
+        camera_frame(None, None) if sensors.camera is None else sensors.camera.frame,
     )
 
 

@@ -25,7 +25,8 @@ def read_sensors_into(sensors, faults, robot, chain, dt, plant, k, noise, fault_
         y[j] = q[j] + sensors.sigma_q * noise[j]
         y[n + j] = dq[j] + sensors.sigma_dq * noise[n + j]
     if sensors.camera_on:
-        exact_camera_into(robot, chain, sensors.distortion, q, False, sw.g, sw.J)
+        exact_camera_into(robot, chain, sensors.distortion, sensors.camera_frame, q, False,
+                          sw.g, sw.J)  # fmt: skip
         for c in range(m):
             clean[2 * n + c] = sw.g[c]
             y[2 * n + c] = sw.g[c] + sensors.sigma_v * noise[2 * n + c]
