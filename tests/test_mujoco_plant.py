@@ -128,11 +128,13 @@ def test_a_split_step_is_one_mj_step():
     assert np.allclose(p, robot.end_effector_position(q), rtol=0, atol=1e-12)
 
 
-def test_the_step_loop_reads_the_sensors_as_the_closed_loop():
-    """StepSensors = SensorRun.read (noise streams, a freeze, a noise fault, camera frames)."""
+@pytest.mark.parametrize("placement", [{}, {"position": [0.4, -0.3, 1.5], "rpy": [3.1, 0.1, -0.4]}])
+def test_the_step_loop_reads_the_sensors_as_the_closed_loop(placement):
+    """StepSensors = SensorRun.read (noise streams, a freeze, a noise fault, camera frames,
+    the camera at the base or placed)."""
     s = load_scenario(SCENARIOS / "ur5_encoder_fault.toml").updated({
         "simulation": {"duration": 0.3}, "targets": [{"t": 0.0, "q": [0.1] * 6}],
-        "sensors": {"camera": {"rate_hz": 250.0}},
+        "sensors": {"camera": {"rate_hz": 250.0, **placement}},
         "faults": [{"sensor": "encoder", "kind": "freeze", "channels": [1], "t_start": 0.1},
                    {"sensor": "camera", "kind": "noise", "sigma": 0.01, "t_start": 0.2}],
     })  # fmt: skip
