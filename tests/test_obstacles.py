@@ -112,6 +112,13 @@ def test_the_closed_loop_runs_into_an_obstacle(scene):
     moved = np.linalg.norm(free.q[-1] - free.q[0]), np.linalg.norm(blocked.q[-1] - blocked.q[0])
     print(f"moved {moved[0]:.3f} rad free, {moved[1]:.3f} rad with the sphere")
     assert moved[1] < 0.9 * moved[0], moved
+    # the push is recorded and written to trajectory.csv; a scene without obstacles has none
+    force = blocked.contact_force
+    assert force is not None and force[0] == 0.0 and force.max() > 1.0, force
+    assert free.contact_force is None and "contact_force" not in free.to_frame()
+    frame = blocked.to_frame()
+    assert frame.columns[-1] == "contact_force"
+    assert np.array_equal(frame["contact_force"].to_numpy(), force)
 
 
 @pytest.mark.parametrize(

@@ -187,10 +187,13 @@ class MujocoPlant:
     dropped: tuple[str, ...] = ()
     ee_body: int = -1
     data: Any = field(init=False, repr=False)
+    #: each trial's :meth:`contact_force` in the last :meth:`step` (N), (B,)
+    last_contact_forces: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         mj = _mujoco()
         self.data = mj.MjData(self.model)
+        self.last_contact_forces = np.zeros(0)
         # the split step's two halves (mj_step2 integrates with Euler only: RK4 steps whole)
         euler = self.model.opt.integrator == mj.mjtIntegrator.mjINT_EULER
         self._begin = mj.mj_step1 if euler else mj.mj_kinematics
@@ -285,8 +288,11 @@ class MujocoPlant:
         if dt != self.model.opt.timestep:
             raise ConfigError(f"plant: MuJoCo's model steps {self.model.opt.timestep} s, not {dt}")
         q_next, dq_next = np.empty_like(q), np.empty_like(dq)
+        forces = np.zeros(q.shape[0])
         for b in range(q.shape[0]):
             q_next[b], dq_next[b] = self.step_one(q[b], dq[b], u[b])
+            forces[b] = self.contact_force() if self.data.ncon else 0.0
+        self.last_contact_forces = forces
         return q_next, dq_next
 
     def contact_force(self) -> float:

@@ -26,6 +26,7 @@ from ftaic.diagnosis.streaming import STREAM_SWEEP, split_step, summary_from_ste
 from ftaic.errors import ConfigError
 from ftaic.plants import plant_for
 from ftaic.plants.gravity import encoder_gravity
+from ftaic.robots.base import Array
 from ftaic.seeds import Seed, seed_id
 from ftaic.sim.build import RunSetup
 from ftaic.sim.result import TRAJECTORY, DetectorRecord, MonitorRecord, SimulationResult, TestRecord
@@ -157,6 +158,18 @@ def _with_dropouts(detector: DetectorRecord, fdi_state: Any) -> DetectorRecord: 
                    dropout_count=count)  # fmt: skip
 
 
+def _advance_plant(plant: Any, blocked: bool, q: Array, dq: Array, u: Array, dt: float,  # noqa: ANN401
+                   forces: Array | None, k: int) -> tuple[Array, Array]:  # fmt: skip
+    """Step 6: the plant integrates step k under u, or the `block` disturbance holds the arm
+    still; ``forces[:, k]`` gets the obstacles' push in the step (MuJoCo's contacts)."""
+    if blocked:
+        return q, np.zeros_like(dq)
+    q, dq = plant.step(q, dq, u, dt)
+    if forces is not None:
+        forces[:, k] = plant.last_contact_forces
+    return q, dq
+
+
 def run_batch(
     setup: RunSetup,
     seeds: Sequence[Seed],
@@ -193,6 +206,7 @@ def run_batch(
     commands = np.zeros((delay + 1, B, n))  # commands[j] = u_{k-j} after this step's push
     recorder = _Recorder(setup, B, set(TRAJECTORY if record is None else record), fdi_mode)
     u_prev = np.zeros((B, n))
+    forces = np.zeros((B, K)) if s.obstacles and s.plant.engine == "mujoco" else None
     start, every = time.perf_counter(), max(1, K // 100)
     for k in range(K):
         reading = sensors.read(k, q, dq)  # 1. sensors read x_k
@@ -213,11 +227,8 @@ def run_batch(
             "F": diag.F, "residual": diag.residual, "y_q": reading.y_q, "y_dq": reading.y_dq,
             "y_v": reading.y_v,
         })  # fmt: skip
-        if setup.blocked[k]:  # 6. the `block` disturbance holds the arm still
-            dq = np.zeros_like(dq)
-        else:
-            u_plant = u_applied if servo_gravity is None else u_applied + servo_gravity
-            q, dq = plant.step(q, dq, u_plant, dt)
+        u_plant = u_applied if servo_gravity is None else u_applied + servo_gravity
+        q, dq = _advance_plant(plant, bool(setup.blocked[k]), q, dq, u_plant, dt, forces, k)  # 6.
         u_prev = u_applied
         if progress is not None and (k % every == 0 or k == K - 1):
             progress(k + 1, K)
@@ -234,5 +245,6 @@ def run_batch(
         wall_time_s=wall,
         detector=detector,
         monitor=monitor,
+        contact_force=forces,
         **arrays,
     )

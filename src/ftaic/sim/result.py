@@ -142,7 +142,8 @@ class SimulationResult:
     ``u`` is the torque applied during each step; ``mu_dq`` is μ′ for the AIC; ``residual``
     the stacked innovation [ε_yq, ε_yq̇, ε_yv] (NaN where missing; the UKF's ν); ``F`` the
     free energy; ``detector`` the detector's record (``None`` without one); ``monitor`` the
-    calibration residuals.
+    calibration residuals; ``contact_force`` (B, K) or (K,) the obstacles' total contact
+    force on the arm in each step (N), ``None`` in a scene without ``[[obstacles]]``.
     """
 
     t: Array
@@ -163,6 +164,7 @@ class SimulationResult:
     wall_time_s: float
     detector: DetectorRecord | None = None
     monitor: MonitorRecord | None = None
+    contact_force: Array | None = None
 
     @property
     def n(self) -> int:
@@ -205,6 +207,7 @@ class SimulationResult:
             seeds=(self.seeds[i],),
             detector=None if self.detector is None else self.detector.trial(i),
             monitor=None if self.monitor is None else self.monitor.trial(i),
+            contact_force=None if self.contact_force is None else self.contact_force[i],
         )
 
     @property

@@ -103,6 +103,8 @@ COLUMN_GROUPS: tuple[ColumnGroup, ...] = (
                 "the largest CUSUM over its scale × level (sequential; alarm above 1)"),
     ColumnGroup("stat_p", _statistic("proprioceptive", "normalized"), "F_p's, as `stat`"),
     ColumnGroup("stat_v", _statistic("visual", "normalized"), "F_v's, as `stat`"),
+    ColumnGroup("contact_force", lambda r: r.contact_force, "the obstacles' total contact "
+                "force on the arm during the step (N); a scene with [[obstacles]] only"),
 )
 
 
