@@ -25,6 +25,12 @@ def test_the_step_api_drives_mujoco_and_reacts_to_the_frozen_encoder():
     precision zeroed before 1.6 s, and the arm is still at its goal."""
     pytest.importorskip("pinocchio", reason="the UR5 needs the panda extra: pip install 'ftaic[panda]'")
     pytest.importorskip("mujoco", reason="the plant needs mujoco: pip install mujoco")
+    from ftaic.calibration import calibration_for
+    from ftaic.scenario import load_scenario
+
+    # the UR5's calibration (200 runs of 20 s) into the cache the script reads, here rather
+    # than inside the script's time limit: that limit is for the example, not for the cache
+    calibration_for(load_scenario(ROOT / "scenarios" / "ur5_encoder_fault.toml"))
     text = run_example("mujoco_step_loop.py", "--seconds", "1.6")
     isolated = [line for line in text.splitlines() if "isolated" in line]
     assert isolated and "isolated encoder channel 1; its precision is now 0" in isolated[0], text
