@@ -9,7 +9,9 @@ scenarios); the Panda's scenarios on MuJoCo with its model exact and ±10 % off
 authors' explicit Euler on the controller's side (``integrators``), all through the step API with
 the internal plant's calibration (a few minutes each), and the UR5 running into an obstacle
 on MuJoCo (``obstacles``, about 2 min); the largest |u|/τ̄ of the nine Panda, UR5 and xArm7
-scenarios over 20 seeds, FDI on (``torque_limits``, one calibration per arm).
+scenarios over 20 seeds, FDI on (``torque_limits``, one calibration per arm); and, asked for
+by name only, the Panda's ±10 % runs with the detector calibrated on the perturbed MuJoCo arm
+itself (``model_error_on_plant``: its calibration runs the reference path on MuJoCo).
 """
 
 from __future__ import annotations
@@ -71,11 +73,13 @@ def undamped_rule_e_ss(arm: str = "xarm7") -> dict:
     return out
 
 
-def step_loop_row(s, error: float, recovery: str | None = None) -> dict:  # noqa: ANN001
+def step_loop_row(s, error: float, recovery: str | None = None,  # noqa: ANN001
+                  on_plant: bool = False) -> dict:  # fmt: skip
     """20 seeds of ``s`` on MuJoCo with every link's mass and inertia and every joint's
     damping off by ``error`` (``[plant.model_error]``), driven by the step API whose
     detector is calibrated on the internal plant (the controller's model), as a detector
-    calibrated in simulation meets the real arm."""
+    calibrated in simulation meets the real arm; ``on_plant``: calibrated on that MuJoCo
+    plant itself (``calibrate_on = "plant"``), as a detector calibrated on the real arm."""
     from ftaic.control import UAICStepper
     from ftaic.diagnosis.evaluation import isolation_correct
     from ftaic.plants.mujoco_plant import MujocoPlant
@@ -84,14 +88,15 @@ def step_loop_row(s, error: float, recovery: str | None = None) -> dict:  # noqa
 
     if recovery is not None:
         s = s.updated({"fdi": {"recovery": recovery}})
-    ctrl = UAICStepper.from_scenario(s)
     on = s.updated({"plant": {"engine": "mujoco", "model_error": {
         "mass": error, "inertia": error, "damping": error}}})  # fmt: skip
+    ctrl = UAICStepper.from_scenario(on if on_plant else s)
     plant = MujocoPlant.for_scenario(on, robot_from_section(on.robot))
     fault = s.faults[0] if s.faults else None
     k0 = s.step_of(fault.t_start) if fault else s.n_steps
     dt, row = s.simulation.dt, {"scenario": s.name, "model_error": error,
-                                "recovery": s.fdi.recovery}  # fmt: skip
+                                "recovery": s.fdi.recovery,
+                                "calibrated_on": "mujoco" if on_plant else "model"}  # fmt: skip
     runs = [step_loop(on, ctrl, plant, seed, diagnose_every_step=True) for seed in SEEDS]
     row["false_alarm_runs"] = sum(bool(r.alarm[:k0].any()) for r in runs)
     row["false_isolation_runs"] = sum(any(k < k0 for k, _, _ in r.isolations) for r in runs)
@@ -114,12 +119,14 @@ def step_loop_row(s, error: float, recovery: str | None = None) -> dict:  # noqa
                   "isolated_right": int(right), "belief_rmse_max": max(rmse)}  # fmt: skip
 
 
-def panda_model_error() -> None:
-    """The Panda's three scenarios on MuJoCo, exact model and ±10 % (issue #15 item 3)."""
+def panda_model_error(on_plant: bool = False) -> None:
+    """The Panda's three scenarios on MuJoCo, exact model and ±10 % (issue #15 item 3);
+    ``on_plant``: ±10 % only, the detector calibrated on the perturbed MuJoCo arm."""
+    cases = ((0.1, None),) if on_plant else ((0.0, None), (0.1, None), (0.1, "none"))
     for which in ("healthy", "encoder_fault", "camera_fault"):
         s = load_scenario(ROOT / "scenarios" / f"panda_{which}.toml")
-        for error, recovery in ((0.0, None), (0.1, None), (0.1, "none")):
-            print(json.dumps(step_loop_row(s, error, recovery)), flush=True)
+        for error, recovery in cases:
+            print(json.dumps(step_loop_row(s, error, recovery, on_plant)), flush=True)
 
 
 def obstacle_row(name: str = "ur5_obstacle") -> dict:
@@ -165,6 +172,8 @@ def main(parts: list[str]) -> None:
         print(json.dumps(undamped_rule_e_ss()), flush=True)
     if "model_error" in parts:
         panda_model_error()
+    if "model_error_on_plant" in parts:  # not in the default parts: ~400 reference runs on MuJoCo
+        panda_model_error(on_plant=True)
     if "integrators" in parts:  # the UR5 as first shipped: explicit Euler on the controller's side
         for which in ("healthy", "encoder_fault"):
             s = load_scenario(ROOT / "scenarios" / f"ur5_{which}.toml").updated(

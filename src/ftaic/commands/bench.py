@@ -107,4 +107,12 @@ def result_table(r: dict[str, Any]) -> Table:
         )
     else:
         table.add_row("Panda", str(r.get("panda", "skipped")))
+    if "mujoco_panda_run_s" in r:
+        table.add_row(
+            "MuJoCo Panda, one 20 s step-API run with FDI (1 core)",
+            f"{r['mujoco_panda_run_s']:.2f} s ({r['mujoco_panda_us_per_step']:.0f} µs/step; "
+            f"limit {limits.get('mujoco_panda_run_s', float('nan')):.1f} s)",
+        )
+    elif "mujoco_panda" in r:
+        table.add_row("MuJoCo Panda", str(r["mujoco_panda"]))
     return table
