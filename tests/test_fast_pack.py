@@ -71,6 +71,8 @@ def other(name: str, value):
         return value * 1.37 + 0.5
     if isinstance(value, tuple) and value and isinstance(value[0], float):
         return tuple(x * 1.37 + 0.11 if np.isfinite(x) else 7.0 for x in value)
+    if name == "torque_limit":  # None on the planar presets: no limit
+        return np.array([5.0, 3.0]) if value is None else value * 0.5
     if name == "faults":
         return (ScheduledFault("encoder", "bias", (0,), 1, 10, 0.1),)
     if name == "camera":
