@@ -4,6 +4,9 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# pytest's worker processes (pytest-xdist); whole files go to one worker, so a file's fixtures
+# are built once
+TEST_WORKERS ?= 2
 DOCS_STAMP := $(VENV)/.docs-installed
 
 .PHONY: demo test lint bench docs clean clean-numba
@@ -22,7 +25,7 @@ lint: $(STAMP)
 	$(BIN)/mypy src
 
 test: lint
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 bench: $(STAMP)
 	$(BIN)/ftaic bench --json benchmarks/latest.json
