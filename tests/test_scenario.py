@@ -18,7 +18,7 @@ from ftaic.errors import ConfigError
 from ftaic.scenario import Scenario, load_scenario, scenario_from_dict
 from ftaic.sim.build import build_run
 
-from .conftest import SCENARIOS
+from .conftest import SCENARIOS, without_progress
 
 SHIPPED = sorted(SCENARIOS.glob("*.toml"))
 #: the base of the malformed cases: u-AIC, camera disabled (no GP), 10 s, one target
@@ -440,7 +440,7 @@ def test_marginal_step_warns_in_one_line_from_the_cli(tmp_path, capsys):
     with pytest.raises(SystemExit) as info:
         cli.main(["simulate", str(path), "--out", str(tmp_path / "out")])
     assert info.value.code == 0
-    err = capsys.readouterr().err
+    err = without_progress(capsys.readouterr().err)  # a cold compile adds progress lines
     assert err.startswith(f"warning: {path}: ") and err.count("\n") == 1, err
     assert "kappa_mu" in err
     assert (tmp_path / "out" / "trajectory.csv").exists()
