@@ -108,7 +108,7 @@ def _check_torque_limits(s: Scenario, source: str, n: int) -> None:
     limits = s.robot.torque_limits
     if isinstance(limits, str):
         return
-    if len(limits) != n:
+    if not _length_ok(limits, (n,)):
         _fail(source, "robot.torque_limits", limits,
               f"expected {n} values (one per joint), 'model' or 'none'")  # fmt: skip
     if not all(x > 0 for x in limits):

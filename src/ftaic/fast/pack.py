@@ -352,7 +352,7 @@ def pack_controller(setup) -> tuple[EstimatorModel, UAICModel, AICModel, UKFMode
     """The controlling estimator's layouts (the others as placeholders)."""
     ctrl, n, m = setup.controller, setup.robot.n, setup.robot.task_dim
     zn, znn = np.zeros(n), np.zeros((n, n))
-    no_limit = np.full(n, np.inf)
+    no_limit = packed_torque_limit(None, n)
     no_uaic = UAICModel(znn, znn, znn, zn, False, np.ones(n), float("inf"), 0, zn, zn, no_limit)
     no_aic = AICModel(0.0, 0.0, zn, zn, no_limit)
     no_ukf = UKFModel(np.zeros(1), np.zeros(1), 0.0, np.zeros(2 * n), np.zeros(2 * n + m),

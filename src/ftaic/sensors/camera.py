@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -146,7 +147,7 @@ class DistortedCamera:
         """Whether a placement is given (else the camera frame is the base frame)."""
         return self.position is not None or self.rpy is not None
 
-    @property
+    @cached_property  # built once: the reference loop reads it at every camera call
     def frame(self) -> Array:
         """The camera frame, (4, 3): rows 0-2 R_c, row 3 t_c (:func:`camera_frame`)."""
         return camera_frame(self.position, self.rpy)
