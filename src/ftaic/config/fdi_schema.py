@@ -66,6 +66,20 @@ class SequentialTest(Section):
     )
 
 
+class PrecisionLearning(Section):
+    """``recovery = "learned"``: each channel's precision weight learned online by descending
+    its free energy (docs/fdi.md#precision-learning). Reference path only."""
+
+    rate: PositiveFloat = Field(
+        default=20.0,
+        description="κ_λ (1/s): λ ← λ − Δt κ_λ ½(e^λ z² − 1) per step, on each channel's "
+        "z-score z against the controller test's healthy moments",
+    )
+    floor: Annotated[float, Field(gt=0, le=1)] = Field(
+        default=1e-3, description="w_min: the learned weight e^λ stays in [w_min, 1]"
+    )
+
+
 class DisturbanceRule(Section):
     """Disturbances told from sensor faults (docs/fdi.md#disturbances)."""
 
@@ -127,7 +141,8 @@ class FDI(Section):
     recovery: RecoveryName = Field(
         default="channel",
         description="on isolation, zero the precision of the channel, of the whole sensor (the "
-        "paper's P = 0), or none",
+        "paper's P = 0), or none; learned: no zeroing, every channel's precision is learned "
+        "online ([fdi.learning], docs/fdi.md#precision-learning; reference path only)",
     )
     run_level: RunLevel = Field(
         default="none",
@@ -147,6 +162,10 @@ class FDI(Section):
     )
     sequential: SequentialTest = Field(
         default_factory=SequentialTest, description="the sequential test's CUSUMs"
+    )
+    learning: PrecisionLearning = Field(
+        default_factory=PrecisionLearning,
+        description="the precision learning of recovery = 'learned'",
     )
     disturbance: DisturbanceRule = Field(
         default_factory=DisturbanceRule,

@@ -48,6 +48,21 @@ def check_consistency(s: Scenario, source: str) -> None:
     _check_faults(s, source, {"encoder": n, "velocity": n, "camera": m})
     _check_disturbances(s, source)
     _check_obstacles(s, source)
+    _check_learning(s, source)
+
+
+def _check_learning(s: Scenario, source: str) -> None:
+    """Precision learning whitens the u-AIC's innovation with the Chebyshev tests' moments."""
+    if s.fdi.recovery != "learned" or not s.fdi.enabled:
+        return
+    if s.controller.type != "uaic" or s.fdi.method != "chebyshev":
+        _fail(source, "fdi.recovery", s.fdi.recovery,
+              "'learned' needs controller.type = 'uaic' and fdi.method = 'chebyshev' (it "
+              "learns on the tests' z-scores): set recovery to channel, sensor or none")  # fmt: skip
+    needed = ["proprioceptive"] + (["controller"] if s.sensors.camera.enabled else [])
+    if any(t not in s.fdi.tests for t in needed):
+        _fail(source, "fdi.tests", s.fdi.tests,
+              f"recovery = 'learned' learns on the {' and '.join(needed)} tests: add them")  # fmt: skip
 
 
 def _check_plant(s: Scenario, source: str) -> None:

@@ -75,6 +75,8 @@ NOT_KEY_FDI_FIELDS: dict[str, str] = {
     "refractory_steps": "isolation only: calibration runs never isolate",
     "dominance": "isolation only: calibration runs never isolate",
     "dropout_samples": "the dropout rule runs in 'on' mode only; calibration runs are healthy",
+    "learning": "precision learning acts in 'on' mode under recovery = 'learned' only; "
+    "calibration runs never recover",
 }
 #: settings outside ``[fdi]`` that do not change a calibration (every other one does: the
 #: robot, sensors, controller, goals, disturbances and time stepping make the residuals)

@@ -81,6 +81,16 @@ class ResidualTest:
         counts as 1): n_r/α, or the finite-sample threshold for N = ``moments.runs``."""
         return normalising_bound(np.maximum(n_r, 1), self.alpha, self.form, self.moments.runs)
 
+    def z_scores(self, k: int, residual: Array) -> Array:
+        """Each channel's z-score (r − r̄_k)/σ_k at step k, (B, d) of the test's channels;
+        NaN where the reading is missing or the healthy σ is 0 (no scale to measure it on).
+        Exclusions do not apply: precision learning reads an isolated channel too."""
+        r = residual[:, list(self.channels)]
+        mean, _ = self.moments.at(k)
+        sd = self.sd[0 if self.moments.kind == "static" else k]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(sd > 0, (r - mean) / sd, np.nan)
+
     def evaluate(self, k: int, residual: Array, excluded: Array | None = None) -> TestOutcome:
         """The detection logic, Eq. (22), at step k: alarm when the normalised statistic
         d_M²/(n_r/α) (the paper-literal form: d_M/(n_r/α)) exceeds the level. ``residual``

@@ -59,6 +59,8 @@ RECORDED = (*TRAJ, "F", "residual")
 
 def supported(setup: RunSetup) -> str | None:
     """None if the fast path runs this set-up, else the reason it does not."""
+    if setup.fdi is not None and getattr(setup.fdi, "recovery", None) == "learned":
+        return "fdi.recovery = 'learned' runs on the reference path (docs/fdi.md#precision-learning)"
     try:
         pack_robot(setup.robot)
     except ValueError as exc:

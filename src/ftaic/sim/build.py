@@ -66,6 +66,9 @@ class RunSetup:
 
         if not isinstance(self.controller, UAIC):
             raise ConfigError("the UKF baseline uses the u-AIC's PID: the set-up needs a u-AIC")
+        if self.scenario.fdi.enabled and self.scenario.fdi.recovery == "learned":
+            raise ConfigError("fdi.recovery: got 'learned'; the UKF baseline's NIS test "
+                              "recovers by zeroing: set recovery to channel, sensor or none")  # fmt: skip
         ctrl = UKFController(settings or UKFSettings(), self.controller, self.robot)
         detector = None
         if self.fdi is not None:

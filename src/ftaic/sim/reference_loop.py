@@ -22,8 +22,10 @@ from ftaic.diagnosis.disturbance import logged_disturbances
 from ftaic.diagnosis.dropout import logged_dropouts
 from ftaic.diagnosis.fdi import FDIState
 from ftaic.diagnosis.isolation import NONE
+from ftaic.diagnosis.precision_learning import PrecisionLearner, learning_sources
 from ftaic.diagnosis.streaming import STREAM_SWEEP, split_step, summary_from_steps
 from ftaic.errors import ConfigError
+from ftaic.inference.precision import SensoryPrecision
 from ftaic.plants import plant_for
 from ftaic.plants.gravity import encoder_gravity
 from ftaic.robots.base import Array
@@ -170,6 +172,30 @@ def _advance_plant(plant: Any, blocked: bool, q: Array, dq: Array, u: Array, dt:
     return q, dq
 
 
+def precision_learner(setup: RunSetup, fdi_mode: str, B: int) -> PrecisionLearner | None:
+    """The learner of ``recovery = "learned"`` in "on" mode (None otherwise), on F_p's and
+    the controller's tests (:func:`~ftaic.diagnosis.precision_learning.learning_sources`)
+    and the set-up's nominal precisions."""
+    fdi = setup.fdi
+    if fdi_mode != "on" or fdi is None or fdi.recovery != "learned":
+        return None
+    learning = setup.scenario.fdi.learning
+    sources = learning_sources(setup.robot.n, setup.robot.task_dim, fdi.camera_enabled)
+    return PrecisionLearner(fdi.tests, sources, setup.precision.batched(B).values,
+                            setup.scenario.simulation.dt, learning.rate, learning.floor,
+                            setup.n_steps)  # fmt: skip
+
+
+def _recovered(ctrl: Any, state: Any, out: Any, recovery: str,  # noqa: ANN401
+               learner: PrecisionLearner | None, k: int) -> Any:  # noqa: ANN401
+    """Step 4's recovery: the isolated channel's precision zeroed, or under ``recovery =
+    "learned"`` every precision learned from the step's residuals."""
+    if learner is None:
+        return ctrl.recover(state, out.sensor, out.channel, recovery)
+    learned = learner.step(k, out.residuals)
+    return replace(state, precision=SensoryPrecision(learned, state.precision.n))
+
+
 def run_batch(
     setup: RunSetup,
     seeds: Sequence[Seed],
@@ -207,6 +233,7 @@ def run_batch(
     recorder = _Recorder(setup, B, set(TRAJECTORY if record is None else record), fdi_mode)
     u_prev = np.zeros((B, n))
     forces = np.zeros((B, K)) if s.obstacles and s.plant.engine == "mujoco" else None
+    learner = precision_learner(setup, fdi_mode, B)
     start, every = time.perf_counter(), max(1, K // 100)
     for k in range(K):
         reading = sensors.read(k, q, dq)  # 1. sensors read x_k
@@ -216,7 +243,7 @@ def run_batch(
             fdi_state, out = fdi.step(k, fdi_state, reading, innov, u_prev, fdi_mode)
             recorder.detector(k, out, innov.residual)
             if fdi_mode == "on":
-                state = ctrl.recover(state, out.sensor, out.channel, fdi.recovery)
+                state = _recovered(ctrl, state, out, fdi.recovery, learner, k)
         state, u_k, diag = ctrl.step(state, reading, setup.goals[k], prepared=innov)  # 5.
         commands = np.roll(commands, 1, axis=0)
         commands[0] = u_k
@@ -246,5 +273,6 @@ def run_batch(
         detector=detector,
         monitor=monitor,
         contact_force=forces,
+        precision_weight=None if learner is None else learner.record,
         **arrays,
     )

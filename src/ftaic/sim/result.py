@@ -143,7 +143,10 @@ class SimulationResult:
     the stacked innovation [ε_yq, ε_yq̇, ε_yv] (NaN where missing; the UKF's ν); ``F`` the
     free energy; ``detector`` the detector's record (``None`` without one); ``monitor`` the
     calibration residuals; ``contact_force`` (B, K) or (K,) the obstacles' total contact
-    force on the arm in each step (N), ``None`` in a scene without ``[[obstacles]]``.
+    force on the arm in each step (N), ``None`` in a scene without ``[[obstacles]]``;
+    ``precision_weight`` (B, K, 2n + m) or (K, 2n + m) each channel's learned weight
+    w = P/P⁰ after each step (``recovery = "learned"``, docs/fdi.md#precision-learning),
+    ``None`` otherwise.
     """
 
     t: Array
@@ -165,6 +168,7 @@ class SimulationResult:
     detector: DetectorRecord | None = None
     monitor: MonitorRecord | None = None
     contact_force: Array | None = None
+    precision_weight: Array | None = None
 
     @property
     def n(self) -> int:
@@ -208,6 +212,7 @@ class SimulationResult:
             detector=None if self.detector is None else self.detector.trial(i),
             monitor=None if self.monitor is None else self.monitor.trial(i),
             contact_force=None if self.contact_force is None else self.contact_force[i],
+            precision_weight=None if self.precision_weight is None else self.precision_weight[i],
         )
 
     @property

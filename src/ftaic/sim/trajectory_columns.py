@@ -105,6 +105,9 @@ COLUMN_GROUPS: tuple[ColumnGroup, ...] = (
     ColumnGroup("stat_v", _statistic("visual", "normalized"), "F_v's, as `stat`"),
     ColumnGroup("contact_force", lambda r: r.contact_force, "the obstacles' total contact "
                 "force on the arm during the step (N); a scene with [[obstacles]] only"),
+    ColumnGroup("precision_weight", lambda r: r.precision_weight, "each channel's learned "
+                "precision weight w = P/P⁰ after the step, in the channel order of the "
+                "residual; recovery = 'learned' only"),
 )
 
 
