@@ -522,6 +522,22 @@ def test_panda_mc_loads_and_draws_goals_inside_the_gp_box():
             assert np.all(low < np.asarray(q)) and np.all(np.asarray(q) < high)
 
 
+def test_the_mujoco_campaign_runs_panda_mc_s_first_trials_on_both_plants():
+    """campaigns/panda_mujoco_mc.toml: panda_mc's first 40 trials (same seed and
+    distributions), each variant on MuJoCo calibrated on its own plant, one with ±10 % model
+    error (docs/urdf.md#a-campaign-on-mujoco)."""
+    mujoco = load_campaign(CAMPAIGNS / "panda_mujoco_mc.toml")
+    panda = load_campaign(CAMPAIGNS / "panda_mc.toml")
+    assert mujoco.trials.count == 40 and mujoco.n_healthy == 10
+    for i in range(mujoco.trials.count):
+        assert sample_trial(mujoco, i) == sample_trial(panda, i)
+    plants = {v.name: mujoco.variant_scenario(v.name).plant for v in mujoco.variants}
+    assert all(p.engine == "mujoco" and p.calibrate_on == "plant" for p in plants.values())
+    assert plants["mujoco_exact"].model_error.mass == 0.0
+    error = plants["mujoco_err10"].model_error
+    assert (error.mass, error.inertia, error.damping) == (0.1, 0.1, 0.1)
+
+
 def test_the_out_of_distribution_campaign_is_paper_mc_drawn_otherwise(paper: Campaign):
     """paper_mc_ood.toml: another seed, a wider goal box, faster goal changes, more blocks,
     its variants calibrated on paper_mc's calibration trials (docs/campaigns.md)."""
