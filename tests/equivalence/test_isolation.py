@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 
 from ftaic.diagnosis.decision import (
     RECOVER_CHANNEL,
+    RECOVER_LEARNED,
     RECOVER_NONE,
     RECOVER_SENSOR,
     recover,
@@ -187,15 +188,16 @@ def test_zero_precision(iso, trials, data):
 @given(iso=isolations())
 def test_recovery_modes(mode, iso):
     """The controller's recovery of an isolation (Eq. 27 per ``fdi.recovery``): "channel"
-    zeroes the channel, "sensor" the whole sensor, "none" nothing; SensoryPrecision.recovered
-    (the reference's batch form) agrees with the shared ``recover``."""
+    zeroes the channel, "sensor" the whole sensor, "none" and "learned" nothing (precision
+    learning sets the latter's precisions); SensoryPrecision.recovered (the reference's batch
+    form) agrees with the shared ``recover``."""
     n, m, sensor, channel, prec = iso
     code = RECOVERIES.index(mode)
-    assert (RECOVER_CHANNEL, RECOVER_SENSOR, RECOVER_NONE)[code] == code
+    assert (RECOVER_CHANNEL, RECOVER_SENSOR, RECOVER_NONE, RECOVER_LEARNED)[code] == code
     out = prec.copy()
     recover(out, code, sensor, channel, n, m)
     expected = prec.copy()
-    if mode != "none":
+    if mode not in ("none", "learned"):
         expected[stack_channels(sensor, -1 if mode == "sensor" else channel, n, m)] = 0.0
     check_equal(f"recover [{mode}] ↔ docs/conventions.md#channel-numbering", expected, out)
     rec = SensoryPrecision(prec[None], n).recovered(np.array([sensor]), np.array([channel]), mode)

@@ -49,7 +49,7 @@ decides on, E's and Vel's last crossings, its quiet steps and the number of dist
 
 NEVER = -(1 << 40)  # the step of a crossing that has not happened
 CONTROLLER, PROPRIOCEPTIVE, VISUAL = 0, 1, 2  # rows of the per-test decision arrays
-RECOVER_CHANNEL, RECOVER_SENSOR, RECOVER_NONE = 0, 1, 2
+RECOVER_CHANNEL, RECOVER_SENSOR, RECOVER_NONE, RECOVER_LEARNED = 0, 1, 2, 3
 
 
 class DecisionWork(NamedTuple):
@@ -160,8 +160,9 @@ def zero_precision(prec, sensor, channel, n, m):
 @hot
 def recovered_channel(recovery, channel):
     """What the controller zeroes: the isolated channel (``"channel"``), the whole sensor
-    (``"sensor"``, the paper's literal P_yq = 0: −1), or nothing (``"none"``: −2)."""
-    if recovery == RECOVER_NONE:
+    (``"sensor"``, the paper's literal P_yq = 0: −1), or nothing (``"none"``, and
+    ``"learned"``, whose precisions precision learning sets: −2)."""
+    if recovery == RECOVER_NONE or recovery == RECOVER_LEARNED:
         return -2
     return -1 if recovery == RECOVER_SENSOR else channel
 
